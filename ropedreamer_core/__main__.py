@@ -1,0 +1,5 @@
+import sys
+
+from ropedreamer_core.cli import main
+
+sys.exit(main())

@@ -1,0 +1,168 @@
+"""``ropedreamer``: the command-line front door of the core library.
+
+Every subcommand has ``--help``. Bad arguments and bad input end with one line on stderr
+(``ropedreamer <command>: error: ...``) and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from ropedreamer_core.progress import progress_bar
+
+EXIT_USAGE = 2
+EXIT_FAILURE = 1
+
+
+class CliError(Exception):
+    """An error the user can fix; printed as one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line instead of usage + message
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def _segments(text: str) -> int:
+    from ropedreamer_core.sim.scene import MIN_SEGMENTS
+
+    value = _positive_int(text)
+    if value < MIN_SEGMENTS:
+        raise argparse.ArgumentTypeError(f"a rope needs at least {MIN_SEGMENTS} segments, got {value}")
+    return value
+
+
+# ---------------------------------------------------------------------------------- commands
+def _cmd_generate(args: argparse.Namespace) -> None:
+    import dataclasses
+
+    from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
+    from ropedreamer_core.sim.scene import RopeSceneConfig
+
+    scene = dataclasses.replace(RopeSceneConfig(), n_segments=args.segments)
+    spec = GenerationSpec(
+        n_trajectories=args.trajectories,
+        n_actions=args.actions,
+        seed=args.seed,
+        shard_size=args.shard_size,
+        scene=scene,
+    )
+    manifest = generate_dataset(spec, args.out, workers=args.workers, progress=progress_bar("generate", "traj"))
+    split = {k: len(v) for k, v in manifest["split"].items()}
+    print(
+        f"wrote {manifest['n_trajectories']} trajectories x {spec.n_actions} actions to {args.out} "
+        f"(split {split}, {len(manifest['discarded'])} unstable attempts regenerated)"
+    )
+
+
+def _cmd_dataset_info(args: argparse.Namespace) -> None:
+    from ropedreamer_core.data.dataset import load_dataset
+    from ropedreamer_core.data.stats import crossing_statistics
+
+    dataset = load_dataset(args.data)
+    stats = crossing_statistics(dataset.states, after_step=args.after_step)
+    print(f"{args.data}: {dataset.states.shape[0]} trajectories x {dataset.actions.shape[1]} actions, L={dataset.n_segments}")
+    print(
+        f"states after step {args.after_step} with >= 1 crossing: {100 * stats['share_with_crossing']:.1f}% "
+        f"(per trajectory: min {100 * stats['per_trajectory_share_min']:.0f}%, "
+        f"median {100 * stats['per_trajectory_share_median']:.0f}%, max {100 * stats['per_trajectory_share_max']:.0f}%)"
+    )
+    print("crossings per state: " + ", ".join(f"{k}: {v}" for k, v in stats["count_histogram"].items()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(stats, indent=1) + "\n")
+
+
+def _cmd_bench_sim(args: argparse.Namespace) -> None:
+    from ropedreamer_core.sim.bench import benchmark_simulator, machine_description
+
+    result = benchmark_simulator(
+        n_actions=args.actions, seed=args.seed, reference_every=0 if args.no_reference else 1, progress=True
+    ).summary()
+    print(f"machine: {machine_description()}")
+    print("| wall s/action (median) | wall s/action (mean) | steps/action (median) | ms/step | deviation mm (mean) | deviation mm (max) |")
+    print("|---|---|---|---|---|---|")
+    print(
+        f"| {result['wall_s_per_action_median']:.3f} | {result['wall_s_per_action_mean']:.3f} | "
+        f"{result['steps_per_action_median']:.0f} | {result['ms_per_step']:.2f} | "
+        f"{result['deviation_mm_mean']:.2f} | {result['deviation_mm_max']:.2f} |"
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+
+
+def _cmd_demo(args: argparse.Namespace) -> None:
+    from ropedreamer_core.demo import run_demo
+
+    run_demo(Path(args.out), trajectories=args.trajectories, workers=args.workers)
+
+
+# ------------------------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ropedreamer", description="RopeDreamer: learned rope dynamics (core library CLI).")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("generate", help="simulate a dataset of random pick-and-place trajectories")
+    p.add_argument("--trajectories", type=_positive_int, required=True, help="number of trajectories N")
+    p.add_argument("--out", required=True, help="output directory (re-run the same command to resume)")
+    p.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
+    p.add_argument("--actions", type=_positive_int, default=100, help="actions per trajectory T (default 100)")
+    p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
+    p.add_argument("--shard-size", type=_positive_int, default=10, help="trajectories per shard file (default 10)")
+    p.set_defaults(func=_cmd_generate)
+
+    p = sub.add_parser("dataset-info", help="print a dataset's size and crossing statistics")
+    p.add_argument("data", help="dataset directory")
+    p.add_argument("--after-step", type=int, default=20, help="count states after this step (default 20)")
+    p.add_argument("--json", help="also write the statistics to this JSON file")
+    p.set_defaults(func=_cmd_dataset_info)
+
+    p = sub.add_parser("bench-sim", help="simulator speed and deviation from a converged reference")
+    p.add_argument("--actions", type=_positive_int, default=20, help="actions to time (default 20)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-reference", action="store_true", help="skip the (slow) converged reference")
+    p.add_argument("--json", help="also write the figures to this JSON file")
+    p.set_defaults(func=_cmd_bench_sim)
+
+    p = sub.add_parser("demo", help="the main job on embedded defaults (what `make demo` runs)")
+    p.add_argument("--out", default="demo_out", help="output directory (default demo_out)")
+    p.add_argument("--trajectories", type=_positive_int, default=4)
+    p.add_argument("--workers", type=_positive_int, default=2)
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        args.func(args)
+    except (CliError, ValueError, OSError, RuntimeError, KeyError) as error:
+        message = error.args[0] if isinstance(error, KeyError) and error.args else error
+        print(f"ropedreamer {args.command}: error: {message}", file=sys.stderr)
+        return EXIT_FAILURE
+    except KeyboardInterrupt:
+        print(f"ropedreamer {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

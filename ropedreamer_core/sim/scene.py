@@ -1,0 +1,199 @@
+"""MJCF for the rope scene: a chain of capsules joined by ball joints on a table.
+
+The paper's scene (section V-A): 70 capsules 10 mm long and 10 mm thick, ball joints with
+bending stiffness 0.005 and damping 0.05, capsule friction 0.8, ground friction 1.0.
+
+Body tree: the middle capsule carries the free joint and the chain hangs off it in two branches
+(towards segment 0 and towards segment L-1); this is ~1.5x faster to simulate than rooting the
+tree at one end. Every capsule body has its frame at the capsule centre with the capsule along the
+body's local +x axis, which points from segment i towards segment i+1 in both branches.
+
+Contacts: MuJoCo filters parent/child pairs (i, i+1); pairs (i, i+2) are excluded as well since
+at rest their end caps touch and produce false contacts that resist bending.
+
+Table contact: the lowest point of a capsule over a plane is always one of its two end-cap centres,
+so capsule/plane contact is exactly sphere/plane contact at the joint points. Two capsules share
+each joint point, and letting both collide with the table duplicates every floor contact (two per
+point). The capsules therefore collide only with each other, and one massless sphere of the rope's
+radius at every joint point (L + 1 of them) collides only with the table: the same contact set
+with half the constraint rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import xml.etree.ElementTree as ET
+
+MIN_SEGMENTS = 3
+_SELF_BIT = 2  # capsule/capsule contacts
+_TABLE_BIT = 4  # joint-point sphere/table contacts
+
+
+@dataclasses.dataclass(frozen=True)
+class RopeSceneConfig:
+    """Physical and numerical parameters of the rope scene.
+
+    Lengths in metres, time in seconds, stiffness in N*m/rad, damping in N*m*s/rad.
+    Density (kg/m^3) is not given by the paper; 1000 gives 1.3 g per segment.
+    """
+
+    n_segments: int = 70
+    link_length_m: float = 0.010
+    radius_m: float = 0.005
+    density_kg_m3: float = 1000.0
+    joint_stiffness: float = 0.005
+    joint_damping: float = 0.05
+    capsule_friction: float = 0.8
+    floor_friction: float = 1.0
+    # numerics
+    timestep_s: float = 0.005
+    solver: str = "CG"
+    iterations: int = 10
+    tolerance: float = 1e-5
+    jacobian: str = "sparse"
+    integrator: str = "implicitfast"
+
+    def __post_init__(self) -> None:
+        if self.n_segments < MIN_SEGMENTS:
+            raise ValueError(f"a rope needs at least {MIN_SEGMENTS} segments, got {self.n_segments}")
+        for name in ("link_length_m", "radius_m", "density_kg_m3", "timestep_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.solver not in ("CG", "Newton", "PGS"):
+            raise ValueError(f"unknown solver {self.solver!r}")
+
+    def converged_reference(self) -> "RopeSceneConfig":
+        """The same scene integrated tightly: dt 1 ms, Newton, dense, tolerance 1e-10."""
+        return dataclasses.replace(
+            self, timestep_s=0.001, solver="Newton", iterations=200, tolerance=1e-10, jacobian="dense"
+        )
+
+    @property
+    def root_segment(self) -> int:
+        """Index of the capsule that carries the free joint (the middle one)."""
+        return self.n_segments // 2
+
+
+def body_name(segment: int) -> str:
+    return f"seg{segment}"
+
+
+def weld_name(segment: int) -> str:
+    return f"grasp{segment}"
+
+
+GRIPPER_BODY = "gripper"
+
+
+def _fmt(*values: float) -> str:
+    return " ".join(f"{v:.9g}" for v in values)
+
+
+def build_scene_xml(config: RopeSceneConfig) -> str:
+    """MJCF text of the scene: floor, rope lying straight along +x centred at the origin,
+    a mocap gripper body and one (inactive) weld per segment that attaches it to the gripper.
+
+    Each weld's anchor is the segment's recorded point (its capsule's start), so the gripper
+    carries exactly that point; its solref time constant is the smallest stable one (2 dt).
+    """
+    n, half = config.n_segments, config.link_length_m / 2
+    root = ET.Element("mujoco", model=f"rope{n}")
+    ET.SubElement(
+        root,
+        "option",
+        timestep=_fmt(config.timestep_s),
+        solver=config.solver,
+        iterations=str(config.iterations),
+        tolerance=_fmt(config.tolerance),
+        jacobian=config.jacobian,
+        cone="pyramidal",
+        integrator=config.integrator,
+    )
+    ET.SubElement(root, "size", memory="16M")
+    default = ET.SubElement(root, "default")
+    ET.SubElement(
+        default,
+        "geom",
+        type="capsule",
+        size=_fmt(config.radius_m),
+        density=_fmt(config.density_kg_m3),
+        friction=_fmt(config.capsule_friction, 0.005, 0.0001),
+        condim="3",
+        contype=str(_SELF_BIT),
+        conaffinity=str(_SELF_BIT),
+    )
+    ET.SubElement(
+        default,
+        "joint",
+        type="ball",
+        stiffness=_fmt(config.joint_stiffness),
+        damping=_fmt(config.joint_damping),
+    )
+    world = ET.SubElement(root, "worldbody")
+    ET.SubElement(
+        world,
+        "geom",
+        name="floor",
+        type="plane",
+        size="2 2 0.1",
+        friction=_fmt(config.floor_friction, 0.005, 0.0001),
+        contype="0",
+        conaffinity=str(_TABLE_BIT),
+    )
+    ET.SubElement(world, "body", name=GRIPPER_BODY, mocap="true", pos=_fmt(0, 0, -1))
+
+    r = config.root_segment
+    x0 = -(n * config.link_length_m) / 2  # start point of segment 0
+    root_body = ET.SubElement(
+        world, "body", name=body_name(r), pos=_fmt(x0 + (r + 0.5) * config.link_length_m, 0, config.radius_m)
+    )
+    ET.SubElement(root_body, "freejoint", name="root")
+    _add_capsule(root_body, half, config.radius_m, start_sphere=True, end_sphere=r == n - 1)
+    # branch towards segment n-1: child i sits one link further along +x, jointed at its start
+    parent = root_body
+    for i in range(r + 1, n):
+        parent = ET.SubElement(parent, "body", name=body_name(i), pos=_fmt(config.link_length_m, 0, 0))
+        ET.SubElement(parent, "joint", name=f"j{i}", pos=_fmt(-half, 0, 0))
+        _add_capsule(parent, half, config.radius_m, start_sphere=True, end_sphere=i == n - 1)
+    # branch towards segment 0: child i sits one link back along -x, jointed at its end
+    parent = root_body
+    for i in range(r - 1, -1, -1):
+        parent = ET.SubElement(parent, "body", name=body_name(i), pos=_fmt(-config.link_length_m, 0, 0))
+        ET.SubElement(parent, "joint", name=f"j{i}", pos=_fmt(half, 0, 0))
+        _add_capsule(parent, half, config.radius_m, start_sphere=True, end_sphere=False)
+
+    contact = ET.SubElement(root, "contact")
+    for i in range(n - 2):
+        ET.SubElement(contact, "exclude", body1=body_name(i), body2=body_name(i + 2))
+    equality = ET.SubElement(root, "equality")
+    for i in range(n):
+        ET.SubElement(
+            equality,
+            "weld",
+            name=weld_name(i),
+            body1=GRIPPER_BODY,
+            body2=body_name(i),
+            active="false",
+            anchor=_fmt(-half, 0, 0),
+            relpose="0 0 0 1 0 0 0",
+            solref=_fmt(2 * config.timestep_s, 1.0),
+        )
+    return ET.tostring(root, encoding="unicode")
+
+
+def _add_capsule(body: ET.Element, half_length_m: float, radius_m: float, start_sphere: bool, end_sphere: bool) -> None:
+    """Capsule along local x plus the massless table-contact spheres at its start / end point."""
+    ET.SubElement(body, "geom", fromto=_fmt(-half_length_m, 0, 0, half_length_m, 0, 0))
+    for wanted, x in ((start_sphere, -half_length_m), (end_sphere, half_length_m)):
+        if wanted:
+            ET.SubElement(
+                body,
+                "geom",
+                type="sphere",
+                pos=_fmt(x, 0, 0),
+                size=_fmt(radius_m),
+                density="0",
+                contype=str(_TABLE_BIT),
+                conaffinity="0",
+                group="3",
+            )

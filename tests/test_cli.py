@@ -1,0 +1,59 @@
+"""The `ropedreamer` command line: one-line errors, --help everywhere, a tiny real run."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from ropedreamer_core.cli import build_parser
+
+SUBCOMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
+
+
+def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "ropedreamer_core", *args], capture_output=True, text=True, timeout=300, cwd=cwd
+    )
+
+
+@pytest.mark.parametrize("command", SUBCOMMANDS)
+def test_every_subcommand_has_help(command):
+    result = run_cli(command, "--help")
+    assert result.returncode == 0
+    assert f"usage: ropedreamer {command}" in result.stdout
+
+
+@pytest.mark.parametrize(
+    "args, code, fragment",
+    [
+        (["generate", "--trajectories", "0", "--out", "x"], 2, "must be positive"),
+        (["generate", "--trajectories", "-3", "--out", "x"], 2, "must be positive"),
+        (["generate", "--trajectories", "2", "--out", "x", "--segments", "2"], 2, "at least 3 segments"),
+        (["generate", "--trajectories", "2", "--out", "x", "--frobnicate"], 2, "unrecognized arguments"),
+        (["generate", "--trajectories", "1", "--out", "/dev/null/data"], 1, "/dev/null/data"),
+        (["dataset-info", "/nonexistent"], 1, "not a dataset"),
+        (["no-such-command"], 2, "invalid choice"),
+    ],
+)
+def test_bad_arguments_give_one_line_and_nonzero_exit(tmp_path, args, code, fragment):
+    result = run_cli(*args, cwd=tmp_path)
+    assert result.returncode == code
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert fragment in lines[0] and "Traceback" not in result.stderr
+
+
+def test_generate_then_dataset_info(tmp_path):
+    out = tmp_path / "data"
+    result = run_cli("generate", "--trajectories", "2", "--actions", "3", "--segments", "6", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "wrote 2 trajectories x 3 actions" in result.stdout
+    stats_file = tmp_path / "stats.json"
+    result = run_cli("dataset-info", str(out), "--after-step", "0", "--json", str(stats_file))
+    assert result.returncode == 0, result.stderr
+    stats = json.loads(stats_file.read_text())
+    assert stats["states"] == 2 * 3  # steps 1..3 of both trajectories
+    assert sum(stats["count_histogram"].values()) == 6

@@ -1,0 +1,132 @@
+"""The rope scene and the pick-and-place simulator: physical invariants in every recorded state."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from geometry import segment_distances
+from ropedreamer_core.sim import MotionConfig, RopeSceneConfig, RopeSimulator, SimulationUnstable
+from ropedreamer_core.sim.protocol import run_trajectory, sample_trajectory_plan
+
+LINK_M = 0.010
+RADIUS_M = 0.005
+
+
+def test_scene_has_the_papers_parameters():
+    sim = RopeSimulator()
+    model = sim.model
+    capsules = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+    assert len(capsules) == 70
+    assert np.allclose(model.geom_size[capsules, 0], RADIUS_M)  # 10 mm thick
+    assert np.allclose(model.geom_size[capsules, 1], LINK_M / 2)  # 10 mm long between joint points
+    assert np.allclose(model.geom_friction[capsules, 0], 0.8)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    assert model.geom_friction[floor, 0] == pytest.approx(1.0)
+    balls = model.jnt_type == mujoco.mjtJoint.mjJNT_BALL
+    assert balls.sum() == 69
+    assert np.allclose(model.jnt_stiffness[balls], 0.005)
+    assert np.allclose(model.dof_damping[model.jnt_dofadr[balls]], 0.05)
+    assert model.nexclude == 68  # i/i+2 pairs
+    segment_mass = model.body_mass[sim._body_ids]
+    assert np.allclose(segment_mass, 1000 * (np.pi * RADIUS_M**2 * LINK_M + 4 / 3 * np.pi * RADIUS_M**3))
+
+
+@pytest.mark.parametrize("n_segments", [3, 10, 71])
+def test_rest_state_is_a_straight_rope_of_equidistant_points(n_segments):
+    sim = RopeSimulator(RopeSceneConfig(n_segments=n_segments, link_length_m=0.02))
+    points = sim.points()
+    assert points.shape == (n_segments, 3)
+    assert np.allclose(np.linalg.norm(np.diff(points, axis=0), axis=1), 0.02, atol=1e-12)
+    assert np.allclose(points[:, 1:], [0.0, RADIUS_M])
+
+
+def test_every_recorded_state_keeps_link_length_and_does_not_interpenetrate(short_trajectory):
+    _, trajectory = short_trajectory
+    states = trajectory.states.astype(np.float64)
+    assert states.shape == (16, 70, 3)
+    links = np.linalg.norm(np.diff(states, axis=1), axis=-1)
+    assert np.abs(links - LINK_M).max() < 1e-5  # +-0.01 mm
+    # capsule axes: point i to point i+1 (the last capsule's end is one link further along)
+    ends = np.concatenate([states[:, 1:], 2 * states[:, -1:] - states[:, -2:-1]], axis=1)
+    i, j = np.triu_indices(70, k=2)
+    for state, end in zip(states, ends):
+        gap = segment_distances(state[i], end[i], state[j], end[j])
+        assert gap.min() > 2 * RADIUS_M - 1e-3, f"capsules {i[gap.argmin()]}/{j[gap.argmin()]} interpenetrate"
+    assert states[..., 2].min() > RADIUS_M - 2e-3  # resting on, not sinking through, the table
+
+
+def test_held_segment_moves_by_the_action(short_trajectory):
+    plan, trajectory = short_trajectory
+    g = plan.grasp_segment
+    moved = trajectory.states[1:, g, :2] - trajectory.states[:-1, g, :2]
+    assert np.abs(moved - plan.actions[:, 1:]).max() < 1e-3  # within 1 mm of (dx, dy)
+    lift = trajectory.states[:, g, 2] - RADIUS_M
+    assert np.allclose(lift, 0.05, atol=2e-3)  # held 50 mm up the whole trajectory
+
+
+def test_same_plan_gives_identical_states():
+    plan = sample_trajectory_plan(np.random.default_rng(7), 70, 3)
+    first = run_trajectory(RopeSimulator(), plan)
+    second = run_trajectory(RopeSimulator(), plan)
+    assert np.array_equal(first.states, second.states)
+
+
+def test_put_down_reading_releases_the_rope_on_the_table():
+    sim = RopeSimulator(motion=MotionConfig(hold=False))
+    sim.apply_action(20, 0.05, 0.0)
+    assert sim.held_segment is None
+    points = sim.points()
+    assert points[:, 2].max() < RADIUS_M + 5e-3  # back on the table (it was lifted 50 mm)
+    assert points[20, 0] - sim.scene.link_length_m * 20 == pytest.approx(-0.35 + 0.05, abs=3e-3)
+
+
+def test_action_on_another_segment_regrasps():
+    sim = RopeSimulator()
+    sim.apply_action(5, 0.0, 0.05)
+    sim.apply_action(60, 0.0, -0.05)
+    assert sim.held_segment == 60
+    points = sim.points()
+    assert points[5, 2] < RADIUS_M + 2e-3  # put back down
+    assert points[60, 2] == pytest.approx(RADIUS_M + 0.05, abs=2e-3)
+
+
+def test_physics_state_round_trip_reproduces_the_next_action():
+    sim = RopeSimulator()
+    sim.apply_action(30, 0.03, 0.04)
+    saved = sim.physics_state()
+    sim.apply_action(30, -0.05, 0.0)
+    expected = sim.points()
+    sim.set_physics_state(saved)
+    sim.apply_action(30, -0.05, 0.0)
+    assert np.array_equal(sim.points(), expected)
+
+
+def test_explosion_is_detected():
+    sim = RopeSimulator()
+    sim.data.qvel[:] = np.nan
+    with pytest.raises(SimulationUnstable, match="non-finite"):
+        sim.settle()
+    sim.reset()
+    sim.data.qvel[:3] = [50.0, 0.0, 0.0]  # m/s: the rope is flung off the table
+    with pytest.raises(SimulationUnstable, match="m/s|workspace"):
+        sim.settle()
+
+
+@pytest.mark.parametrize(
+    "segment, dx, dy, message",
+    [(70, 0.0, 0.0, "segment"), (-1, 0.0, 0.0, "segment"), (2.5, 0.0, 0.0, "segment"), (3, np.nan, 0.0, "finite")],
+)
+def test_bad_actions_are_refused(segment, dx, dy, message):
+    with pytest.raises(ValueError, match=message):
+        RopeSimulator().apply_action(segment, dx, dy)
+
+
+def test_bad_scene_configs_are_refused():
+    with pytest.raises(ValueError, match="at least 3"):
+        RopeSceneConfig(n_segments=2)
+    with pytest.raises(ValueError, match="link_length_m"):
+        RopeSceneConfig(link_length_m=0.0)
+    with pytest.raises(ValueError, match="speed_m_s"):
+        MotionConfig(speed_m_s=-1.0)
