@@ -1,0 +1,144 @@
+"""Parallel, sharded, resumable and deterministic dataset generation (``ropedreamer generate``).
+
+Trajectory k is simulated from the seed sequence ``(seed, k, attempt)``: its arrays depend only on
+the spec and k, never on the number of workers or on which shard finished first. A trajectory
+whose physics fails (:class:`SimulationUnstable`) is discarded, logged with its reason in the
+manifest, and regenerated with the next attempt number.
+
+Output directory: ``shard_00000.npz`` ... (written atomically, so a killed run leaves only
+complete shards and a re-run generates the missing ones) and ``manifest.json`` (see
+:mod:`ropedreamer_core.data.manifest`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import multiprocessing
+import os
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ropedreamer_core.data import manifest as manifest_io
+from ropedreamer_core.sim.protocol import ACTION_STEP_M, Trajectory, run_trajectory, sample_trajectory_plan
+from ropedreamer_core.sim.scene import RopeSceneConfig
+from ropedreamer_core.sim.simulator import MotionConfig, RopeSimulator, SimulationUnstable
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class GenerationSpec:
+    """Everything that determines a generated dataset's arrays."""
+
+    n_trajectories: int
+    n_actions: int = 100
+    seed: int = 0
+    shard_size: int = 10
+    step_m: float = ACTION_STEP_M
+    max_attempts: int = 10
+    scene: RopeSceneConfig = dataclasses.field(default_factory=RopeSceneConfig)
+    motion: MotionConfig = dataclasses.field(default_factory=MotionConfig)
+
+    def __post_init__(self) -> None:
+        if self.n_trajectories <= 0:
+            raise ValueError(f"the number of trajectories must be positive, got {self.n_trajectories}")
+        if self.n_actions <= 0:
+            raise ValueError(f"the number of actions per trajectory must be positive, got {self.n_actions}")
+        if self.shard_size <= 0:
+            raise ValueError(f"the shard size must be positive, got {self.shard_size}")
+        if self.max_attempts <= 0:
+            raise ValueError(f"max_attempts must be positive, got {self.max_attempts}")
+
+    @property
+    def n_shards(self) -> int:
+        return -(-self.n_trajectories // self.shard_size)
+
+    def shard_range(self, shard: int) -> range:
+        first = shard * self.shard_size
+        return range(first, min(first + self.shard_size, self.n_trajectories))
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def simulate_trajectory(sim: RopeSimulator, spec: GenerationSpec, index: int) -> tuple[Trajectory, list[dict]]:
+    """Trajectory ``index`` of ``spec``, retrying unstable attempts; returns it and the discards."""
+    discarded = []
+    for attempt in range(spec.max_attempts):
+        rng = np.random.default_rng(np.random.SeedSequence([spec.seed, index, attempt]))
+        plan = sample_trajectory_plan(rng, spec.scene.n_segments, spec.n_actions, spec.step_m)
+        try:
+            return run_trajectory(sim, plan), discarded
+        except SimulationUnstable as error:
+            log.warning("trajectory %d attempt %d discarded: %s", index, attempt, error)
+            discarded.append({"trajectory": index, "attempt": attempt, "reason": str(error)})
+    raise RuntimeError(f"trajectory {index}: all {spec.max_attempts} attempts were unstable")
+
+
+_WORKER_SIM: dict[tuple, RopeSimulator] = {}
+
+
+def _generate_shard(task: tuple[GenerationSpec, int, str]) -> int:
+    """Worker: simulate one shard and write it atomically; returns the shard's trajectory count."""
+    spec, shard, out_dir = task
+    key = (spec.scene, spec.motion)
+    if key not in _WORKER_SIM:
+        _WORKER_SIM.clear()
+        _WORKER_SIM[key] = RopeSimulator(spec.scene, spec.motion)
+    sim = _WORKER_SIM[key]
+    indices = spec.shard_range(shard)
+    states, actions, discarded = [], [], []
+    for index in indices:
+        trajectory, dropped = simulate_trajectory(sim, spec, index)
+        states.append(trajectory.states)
+        actions.append(trajectory.actions)
+        discarded.extend(dropped)
+    manifest_io.write_shard(
+        Path(out_dir) / manifest_io.shard_name(shard),
+        indices=np.asarray(indices, dtype=np.int64),
+        states=np.stack(states),
+        actions=np.stack(actions),
+        discarded=discarded,
+    )
+    return len(indices)
+
+
+def generate_dataset(
+    spec: GenerationSpec,
+    out_dir: str | os.PathLike,
+    workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Generate (or complete) the dataset of ``spec`` in ``out_dir``; returns the final manifest.
+
+    ``progress(done, total)`` is called with trajectory counts after every finished shard.
+    """
+    if workers <= 0:
+        raise ValueError(f"workers must be positive, got {workers}")
+    out = Path(out_dir)
+    manifest_io.prepare_directory(out, spec.to_dict())
+    todo = [s for s in range(spec.n_shards) if not (out / manifest_io.shard_name(s)).exists()]
+    done = spec.n_trajectories - sum(len(spec.shard_range(s)) for s in todo)
+    if progress:
+        progress(done, spec.n_trajectories)
+    start = time.perf_counter()
+    tasks = [(spec, s, str(out)) for s in todo]
+    if workers == 1 or len(tasks) <= 1:
+        results = map(_generate_shard, tasks)
+        for count in results:
+            done += count
+            if progress:
+                progress(done, spec.n_trajectories)
+    else:
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(min(workers, len(tasks))) as pool:
+            for count in pool.imap_unordered(_generate_shard, tasks):
+                done += count
+                if progress:
+                    progress(done, spec.n_trajectories)
+    log.info("generated %d shards in %.1f s", len(todo), time.perf_counter() - start)
+    return manifest_io.finalize(out, spec.to_dict(), spec.n_shards, spec.scene.n_segments, spec.scene.link_length_m)
