@@ -34,7 +34,8 @@ class RopeSceneConfig:
     """Physical and numerical parameters of the rope scene.
 
     Lengths in metres, time in seconds, stiffness in N*m/rad, damping in N*m*s/rad.
-    Density (kg/m^3) is not given by the paper; 1000 gives 1.3 g per segment.
+    Density (kg/m^3) is not given by the paper; 1000 gives 1.3 g per segment. The grasp weld is a
+    spring-damper with time constant ``grasp_timeconst_s`` (critically damped).
     """
 
     n_segments: int = 70
@@ -45,6 +46,7 @@ class RopeSceneConfig:
     joint_damping: float = 0.05
     capsule_friction: float = 0.8
     floor_friction: float = 1.0
+    grasp_timeconst_s: float = 0.01
     # numerics
     timestep_s: float = 0.005
     solver: str = "CG"
@@ -59,6 +61,10 @@ class RopeSceneConfig:
         for name in ("link_length_m", "radius_m", "density_kg_m3", "timestep_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.grasp_timeconst_s < 2 * self.timestep_s:
+            raise ValueError(
+                f"grasp_timeconst_s ({self.grasp_timeconst_s} s) must be at least 2 timesteps ({2 * self.timestep_s} s)"
+            )
         if self.solver not in ("CG", "Newton", "PGS"):
             raise ValueError(f"unknown solver {self.solver!r}")
 
@@ -94,7 +100,8 @@ def build_scene_xml(config: RopeSceneConfig) -> str:
     a mocap gripper body and one (inactive) weld per segment that attaches it to the gripper.
 
     Each weld's anchor is the segment's recorded point (its capsule's start), so the gripper
-    carries exactly that point; its solref time constant is the smallest stable one (2 dt).
+    carries exactly that point; its solref time constant is ``grasp_timeconst_s`` (a physical
+    parameter, so that the converged reference simulates the same grasp).
     """
     n, half = config.n_segments, config.link_length_m / 2
     root = ET.Element("mujoco", model=f"rope{n}")
@@ -176,7 +183,7 @@ def build_scene_xml(config: RopeSceneConfig) -> str:
             active="false",
             anchor=_fmt(-half, 0, 0),
             relpose="0 0 0 1 0 0 0",
-            solref=_fmt(2 * config.timestep_s, 1.0),
+            solref=_fmt(config.grasp_timeconst_s, 1.0),
         )
     return ET.tostring(root, encoding="unicode")
 

@@ -1,0 +1,1 @@
+"""Learned rope dynamics models: RopeDreamer RSSM, its normalisation and checkpoints."""
