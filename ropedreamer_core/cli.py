@@ -38,6 +38,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
 def _segments(text: str) -> int:
     from ropedreamer_core.sim.scene import MIN_SEGMENTS
 
@@ -105,6 +115,74 @@ def _cmd_bench_sim(args: argparse.Namespace) -> None:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
 
 
+def _cmd_train(args: argparse.Namespace) -> None:
+    from ropedreamer_core.training.trainer import TrainConfig, train
+
+    config = TrainConfig(
+        model=args.model,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        window=args.window,
+        patience=args.patience,
+        seed=args.seed,
+        max_batches_per_epoch=args.max_batches,
+        loss_space=args.loss_space,
+        pred_horizon=args.pred_horizon,
+    )
+    bar = progress_bar("train", "batch")
+    record = train(args.data, args.out, config, device=args.device, progress=lambda done, total, _: bar(done, total))
+    history = record["history"]
+    if history:
+        best = min(history, key=lambda row: row["val_loss"])
+        print(
+            f"{args.out}: {record['finished'] or 'stopped'}; best validation loss {best['val_loss']:.4g} at epoch "
+            f"{best['epoch']} (best.pt), {sum(r['seconds'] for r in history):.0f} s training, metrics in metrics.csv"
+        )
+
+
+def _cmd_params(args: argparse.Namespace) -> None:
+    from ropedreamer_core.models.registry import PAPER_PARAMETERS, model_config, parameter_count
+    from ropedreamer_core.models.rssm import RSSM
+
+    print("| model | parameters | paper | difference |")
+    print("|---|---|---|---|")
+    for name in args.models:
+        count = parameter_count(RSSM(model_config(name, args.segments)))
+        paper = PAPER_PARAMETERS.get(name.replace("-det", ""))
+        paper_text = f"{paper / 1e6:.2f}M" if paper and args.segments == 70 else "-"
+        diff = f"{100 * (count / paper - 1):+.1f}%" if paper and args.segments == 70 else "-"
+        print(f"| {name} | {count / 1e6:.2f}M | {paper_text} | {diff} |")
+
+
+def _cmd_bench_model(args: argparse.Namespace) -> None:
+    import torch
+
+    from ropedreamer_core.models.bench import benchmark_model, fast_dtype
+    from ropedreamer_core.sim.bench import machine_description
+    from ropedreamer_core.training.trainer import choose_device
+
+    device = choose_device(args.device)
+    dtype = {"auto": fast_dtype(device), "float32": torch.float32, "bfloat16": torch.bfloat16}[args.dtype]
+    print(f"machine: {machine_description()}; device {device}, {str(dtype).replace('torch.', '')}, {torch.get_num_threads()} threads")
+    rows = []
+    print(
+        "| model | parameters | step ms (batch 1, median) | 1024x10 rollout ms: latent only | "
+        "+ decoded states | + rope points (FK) | train windows/s (batch 32 x 24) |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for name in args.models:
+        r = benchmark_model(name, device, dtype, step_repeats=args.repeats, train_batches=0 if args.no_train else 3)
+        rows.append({"model": name, **r})
+        train_text = f"{r['train_windows_per_s']:.1f}" if "train_windows_per_s" in r else "-"
+        print(
+            f"| {name} | {r['parameters'] / 1e6:.2f}M | {r['step_ms_batch1']:.2f} | {r['rollout_latent_ms']:.1f} | {r['rollout_ms']:.1f} | "
+            f"{r['rollout_fk_ms']:.1f} | {train_text} |"
+        )
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+
+
 def _cmd_demo(args: argparse.Namespace) -> None:
     from ropedreamer_core.demo import run_demo
 
@@ -113,6 +191,8 @@ def _cmd_demo(args: argparse.Namespace) -> None:
 
 # ------------------------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
+    from ropedreamer_core.models.registry import MODEL_NAMES
+
     parser = _Parser(prog="ropedreamer", description="RopeDreamer: learned rope dynamics (core library CLI).")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -139,6 +219,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-reference", action="store_true", help="skip the (slow) converged reference")
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.set_defaults(func=_cmd_bench_sim)
+
+    p = sub.add_parser("train", help="train a model on a dataset (re-run the same command to resume)")
+    p.add_argument("--data", required=True, help="dataset directory (from generate)")
+    p.add_argument("--model", default="rssm-s", choices=MODEL_NAMES, metavar="MODEL", help=f"one of {', '.join(MODEL_NAMES)} (default rssm-s)")
+    p.add_argument("--out", required=True, help="run directory: best.pt, last.pt, metrics.csv")
+    p.add_argument("--epochs", type=_positive_int, default=200, help="at most this many epochs (default 200)")
+    p.add_argument("--batch-size", type=_positive_int, default=32, help="windows per batch (default 32)")
+    p.add_argument("--lr", type=_positive_float, default=1e-4, help="Adam learning rate (default 1e-4)")
+    p.add_argument("--window", type=_positive_int, default=24, help="states per training window (default 24)")
+    p.add_argument("--pred-horizon", type=_positive_int, default=8, help="open-loop steps of the pred loss (default 8)")
+    p.add_argument("--loss-space", choices=("state", "positions"), default="state", help="where errors are measured (default state)")
+    p.add_argument("--patience", type=_positive_int, default=10, help="early stopping after this many epochs without gain (default 10)")
+    p.add_argument("--max-batches", type=int, default=0, help="cap batches per epoch (default 0: no cap)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("params", help="parameter counts of the model sizes beside the paper's")
+    p.add_argument("--models", nargs="+", default=["rssm-s", "rssm-m", "rssm-l", "rssm-det-s", "rssm-tiny"], choices=MODEL_NAMES, metavar="MODEL")
+    p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
+    p.set_defaults(func=_cmd_params)
+
+    p = sub.add_parser("bench-model", help="inference latency, batched rollout and training speed per model size")
+    p.add_argument("--models", nargs="+", default=["rssm-s", "rssm-m", "rssm-l"], choices=MODEL_NAMES, metavar="MODEL")
+    p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
+    p.add_argument("--dtype", choices=("auto", "float32", "bfloat16"), default="auto", help="auto: bf16 on CUDA or AMX CPUs, else float32")
+    p.add_argument("--repeats", type=_positive_int, default=200, help="timed batch-1 steps (default 200)")
+    p.add_argument("--no-train", action="store_true", help="skip the training-speed column")
+    p.add_argument("--json", help="also write the figures to this JSON file")
+    p.set_defaults(func=_cmd_bench_model)
 
     p = sub.add_parser("demo", help="the main job on embedded defaults (what `make demo` runs)")
     p.add_argument("--out", default="demo_out", help="output directory (default demo_out)")

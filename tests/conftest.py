@@ -15,3 +15,26 @@ def short_trajectory():
     sim = RopeSimulator()
     plan = sample_trajectory_plan(np.random.default_rng(3), sim.scene.n_segments, 15)
     return plan, run_trajectory(sim, plan)
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset_dir(tmp_path_factory):
+    """A 5-trajectory x 20-action dataset of a 10-segment rope (split 3/1/1)."""
+    from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
+    from ropedreamer_core.sim import RopeSceneConfig
+
+    out = tmp_path_factory.mktemp("tiny10")
+    spec = GenerationSpec(n_trajectories=5, n_actions=20, seed=1, shard_size=5, scene=RopeSceneConfig(n_segments=10))
+    generate_dataset(spec, out)
+    return out
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_torch_thread():
+    """The test models are tiny: one thread is faster than two and leaves a core to the rest."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

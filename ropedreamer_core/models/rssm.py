@@ -1,0 +1,247 @@
+"""RopeDreamer: the Recurrent State Space Model of paper section IV-B, over plain tensors.
+
+Shapes: ``B`` batch, ``T`` time, ``D = 3 + 4 (L - 1)`` the (normalised) state vector of
+:mod:`ropedreamer_core.kinematics`. Actions are ``(..., 3)`` rows ``[segment, dx, dy]`` with the
+segment index (0-based, stored as a float) and the normalised displacement.
+
+Time convention (a trajectory holds states s_0..s_T and actions u_0..u_{T-1}, u_t takes s_t to
+s_{t+1}):
+
+    h_0 = 0,  h_t = GRU(h_{t-1}, [z_{t-1}, a_{t-1}])      a_t = embed(segment_t) + MLP(dx_t, dy_t)
+    prior     p(z_t | h_t)           posterior q(z_t | h_t, e_t),  e_t = encoder(s_t)
+    reconstruction decoder  (h_t, z_t)           -> s_t
+    prediction decoder      (h_{t+1}, z_{t+1})   -> s_{t+1},  z_{t+1} from the prior (open loop)
+
+Loss = L_recon + L_pred + beta * KL(q || p). The reconstruction terms are Gaussian negative
+log-likelihoods with unit variance (``0.5 * squared error`` summed over the state vector, constant
+dropped), the KL is summed over the latent dimensions; all are averaged over batch and time.
+L_pred is trained over open-loop rollouts of ``pred_horizon`` steps started from the posterior
+every ``pred_stride`` steps, because the evaluation forecasts 50 steps open loop.
+
+Open-loop rollouts (``imagine``) follow the prior *mean*, so a forecast is deterministic.
+With ``stochastic=False`` (the deterministic-state ablation) z is never sampled: posterior and
+prior are point estimates and the KL term becomes ``0.5 * ||mu_q - mu_p||^2``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ropedreamer_core.kinematics import state_size
+from ropedreamer_core.models.layers import mlp
+
+
+@dataclasses.dataclass(frozen=True)
+class RSSMConfig:
+    """Sizes (table I of the paper) and training-objective options of the RSSM."""
+
+    n_segments: int = 70
+    link_length_m: float = 0.01
+    d_embed: int = 1024
+    d_action: int = 1024
+    d_rnn: int = 512
+    d_z: int = 64
+    d_hidden: int = 512
+    stochastic: bool = True
+    min_std: float = 0.1
+    beta: float = 1.0
+    loss_space: str = "state"
+    """``state``: errors of the normalised state vector; ``positions``: errors of the rope points
+    after forward kinematics, in link lengths."""
+    pred_horizon: int = 8
+    pred_stride: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("n_segments", "d_embed", "d_action", "d_rnn", "d_z", "d_hidden", "pred_horizon", "pred_stride"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.loss_space not in ("state", "positions"):
+            raise ValueError(f"loss_space must be 'state' or 'positions', got {self.loss_space!r}")
+
+    @property
+    def state_dim(self) -> int:
+        return state_size(self.n_segments)
+
+    @property
+    def min_window(self) -> int:
+        """Fewest states a training window needs for one full prediction rollout."""
+        return self.pred_horizon + 1
+
+
+class Latent(NamedTuple):
+    """Model state at one time step: ``h (B, d_rnn)`` deterministic, ``z (B, d_z)`` stochastic."""
+
+    h: torch.Tensor
+    z: torch.Tensor
+
+
+class Gaussian(NamedTuple):
+    """Diagonal Gaussian, ``mean`` and ``std`` of shape ``(..., d_z)``."""
+
+    mean: torch.Tensor
+    std: torch.Tensor
+
+
+class Filtered(NamedTuple):
+    """Output of :meth:`RSSM.observe` over ``T`` steps: all ``(B, T, ...)``."""
+
+    h: torch.Tensor
+    z: torch.Tensor
+    prior: Gaussian
+    posterior: Gaussian
+
+    def last(self) -> Latent:
+        return Latent(self.h[:, -1], self.z[:, -1])
+
+
+def state_error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Default reconstruction error: ``0.5 * sum of squares`` over the last dim, ``(...)``."""
+    return 0.5 * (prediction - target).square().sum(-1)
+
+
+ErrorFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+class RSSM(nn.Module):
+    """Recurrent State Space Model with link-aware action encoder and two state decoders."""
+
+    def __init__(self, config: RSSMConfig):
+        super().__init__()
+        self.config = config
+        c = config
+        self.segment_embedding = nn.Embedding(c.n_segments, c.d_action)
+        self.displacement_encoder = mlp(2, c.d_action, c.d_action, n_hidden=1)
+        self.state_encoder = mlp(c.state_dim, c.d_hidden, c.d_embed, n_hidden=1)
+        self.gru = nn.GRUCell(c.d_z + c.d_action, c.d_rnn)
+        self.prior_net = mlp(c.d_rnn, c.d_hidden, 2 * c.d_z, n_hidden=2)
+        self.posterior_net = mlp(c.d_rnn + c.d_embed, c.d_hidden, 2 * c.d_z, n_hidden=2)
+        self.recon_decoder = mlp(c.d_rnn + c.d_z, c.d_hidden, c.state_dim, n_hidden=3)
+        self.pred_decoder = mlp(c.d_rnn + c.d_z, c.d_hidden, c.state_dim, n_hidden=3)
+
+    # ------------------------------------------------------------------ pieces
+    def initial(self, batch: int) -> Latent:
+        """h = 0 and z = 0 (only h_0 is used: the first step is filtered from h_0)."""
+        p = self.gru.weight_hh
+        return Latent(p.new_zeros(batch, self.config.d_rnn), p.new_zeros(batch, self.config.d_z))
+
+    def encode_action(self, actions: torch.Tensor) -> torch.Tensor:
+        """``(..., 3)`` -> ``(..., d_action)``."""
+        return self.segment_embedding(actions[..., 0].long()) + self.displacement_encoder(actions[..., 1:])
+
+    def _gaussian(self, raw: torch.Tensor) -> Gaussian:
+        mean, std = raw.chunk(2, dim=-1)
+        return Gaussian(mean, F.softplus(std) + self.config.min_std)
+
+    def _sample(self, dist: Gaussian) -> torch.Tensor:
+        if self.config.stochastic and self.training:
+            return dist.mean + dist.std * torch.randn_like(dist.std)
+        return dist.mean
+
+    def transition(self, latent: Latent, action_features: torch.Tensor) -> torch.Tensor:
+        """Next deterministic state ``h_{t+1} (B, d_rnn)`` from ``latent`` at t and the encoded
+        action ``(B, d_action)`` (:meth:`encode_action`, done for whole sequences at once)."""
+        return self.gru(torch.cat([latent.z, action_features], dim=-1), latent.h)
+
+    def prior(self, h: torch.Tensor) -> Gaussian:
+        return self._gaussian(self.prior_net(h))
+
+    def posterior(self, h: torch.Tensor, embedding: torch.Tensor) -> Gaussian:
+        return self._gaussian(self.posterior_net(torch.cat([h, embedding], dim=-1)))
+
+    def decode_recon(self, h: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``(..., d_rnn), (..., d_z)`` -> state vectors ``(..., D)``."""
+        return self.recon_decoder(torch.cat([h, z], dim=-1))
+
+    def decode_pred(self, h: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``(..., d_rnn), (..., d_z)`` -> predicted state vectors ``(..., D)``."""
+        return self.pred_decoder(torch.cat([h, z], dim=-1))
+
+    # ------------------------------------------------------------------ API
+    def observe(self, states: torch.Tensor, actions: torch.Tensor, start: Latent | None = None) -> Filtered:
+        """Filter ``states (B, T, D)`` and the ``actions (B, T-1, 3)`` between them.
+
+        Without ``start`` the first state is filtered from h_0 = 0; with ``start`` (the latent
+        of the step before ``states[:, 0]``), ``actions`` must be ``(B, T, 3)``, the first one
+        leading from ``start`` to ``states[:, 0]``.
+        """
+        batch, steps = states.shape[:2]
+        expected = steps if start is not None else steps - 1
+        if actions.shape[:2] != (batch, expected):
+            raise ValueError(f"{steps} states need {expected} actions, got actions of shape {tuple(actions.shape)}")
+        embeddings = self.state_encoder(states)
+        features = self.encode_action(actions)
+        latent = start
+        hs, zs, priors, posteriors = [], [], [], []
+        for t in range(steps):
+            if latent is None:
+                h = self.initial(batch).h
+            else:
+                h = self.transition(latent, features[:, t - 1 if start is None else t])
+            prior, posterior = self.prior(h), self.posterior(h, embeddings[:, t])
+            latent = Latent(h, self._sample(posterior))
+            hs.append(h)
+            zs.append(latent.z)
+            priors.append(prior)
+            posteriors.append(posterior)
+        stack = lambda xs: torch.stack(xs, dim=1)  # noqa: E731
+        return Filtered(
+            stack(hs),
+            stack(zs),
+            Gaussian(stack([p.mean for p in priors]), stack([p.std for p in priors])),
+            Gaussian(stack([p.mean for p in posteriors]), stack([p.std for p in posteriors])),
+        )
+
+    def imagine(self, start: Latent, actions: torch.Tensor) -> Latent:
+        """Open-loop rollout of ``actions (B, H, 3)`` from ``start``; returns ``h, z (B, H, ...)``
+        for steps t+1..t+H (z = prior mean)."""
+        latent = start
+        features = self.encode_action(actions)
+        hs, zs = [], []
+        for t in range(actions.shape[1]):
+            h = self.transition(latent, features[:, t])
+            latent = Latent(h, self.prior(h).mean)
+            hs.append(h)
+            zs.append(latent.z)
+        return Latent(torch.stack(hs, dim=1), torch.stack(zs, dim=1))
+
+    def rollout(self, start: Latent, actions: torch.Tensor) -> torch.Tensor:
+        """Predicted state vectors ``(B, H, D)`` of an open-loop rollout (see :meth:`imagine`)."""
+        imagined = self.imagine(start, actions)
+        return self.decode_pred(imagined.h, imagined.z)
+
+    def kl(self, posterior: Gaussian, prior: Gaussian) -> torch.Tensor:
+        """KL(q || p) summed over latent dims, ``(...)`` (squared mean gap when deterministic)."""
+        if not self.config.stochastic:
+            return 0.5 * (posterior.mean - prior.mean).square().sum(-1)
+        var_ratio = (posterior.std / prior.std).square()
+        gap = ((posterior.mean - prior.mean) / prior.std).square()
+        return 0.5 * (var_ratio + gap - 1.0 - var_ratio.log()).sum(-1)
+
+    def loss(
+        self, states: torch.Tensor, actions: torch.Tensor, error: ErrorFn = state_error
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training loss on windows ``states (B, W, D)``, ``actions (B, W-1, 3)``.
+
+        ``error(prediction, target)`` maps ``(..., D)`` pairs to ``(...)`` errors (default
+        :func:`state_error`). Returns the scalar loss and its parts as floats.
+        """
+        c = self.config
+        window = states.shape[1]
+        if window < c.min_window:
+            raise ValueError(f"windows of {window} states are shorter than pred_horizon + 1 = {c.min_window}")
+        filtered = self.observe(states, actions)
+        recon = error(self.decode_recon(filtered.h, filtered.z), states).mean()
+        starts = list(range(0, window - c.pred_horizon, c.pred_stride))
+        start = Latent(filtered.h[:, starts].flatten(0, 1), filtered.z[:, starts].flatten(0, 1))
+        plan = torch.stack([actions[:, t : t + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)
+        target = torch.stack([states[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)
+        pred = error(self.rollout(start, plan), target).mean()
+        kl = self.kl(filtered.posterior, filtered.prior).mean()
+        total = recon + pred + c.beta * kl
+        parts = {"loss": total, "recon": recon, "pred": pred, "kl": kl}
+        return total, {name: float(value.detach()) for name, value in parts.items()}

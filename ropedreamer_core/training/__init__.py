@@ -1,0 +1,1 @@
+"""Training the models: windows of trajectories, the training loop, checkpoints and metrics."""

@@ -1,0 +1,260 @@
+"""The training loop behind ``ropedreamer train``: seeded, resumable, early-stopped.
+
+A run directory holds ``best.pt`` (best validation loss so far), ``last.pt`` (the end of the
+latest epoch, with optimizer state, to resume from) and ``metrics.csv`` (one row per epoch).
+Running the same command on the same directory resumes after a kill; every epoch draws its
+windows and noise from ``(seed, epoch)``, so a resumed run repeats what the killed one would
+have done.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ropedreamer_core import kinematics
+from ropedreamer_core.data.dataset import RopeDataset, load_dataset
+from ropedreamer_core.data.manifest import manifest_hash
+from ropedreamer_core.models.checkpoint import read_checkpoint_dict, save_checkpoint
+from ropedreamer_core.models.normalization import Normalizer
+from ropedreamer_core.models.registry import model_config
+from ropedreamer_core.models.rssm import RSSM, ErrorFn, state_error
+from ropedreamer_core.training.windows import epoch_windows, fixed_windows, gather
+
+log = logging.getLogger(__name__)
+
+BEST, LAST, METRICS = "best.pt", "last.pt", "metrics.csv"
+_STOPPING = ("epochs", "patience")
+"""Settings a resumed run may change (to train longer)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """What ``ropedreamer train`` does; saved in every checkpoint of the run."""
+
+    model: str = "rssm-s"
+    epochs: int = 200
+    batch_size: int = 32
+    lr: float = 1e-4
+    window: int = 24
+    """States per training window (the pred loss rolls out ``pred_horizon`` steps inside it)."""
+    patience: int = 10
+    seed: int = 0
+    max_batches_per_epoch: int = 0
+    """Cap on batches per epoch (0: all windows of the training split)."""
+    grad_clip: float = 100.0
+    loss_space: str = "state"
+    pred_horizon: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "window", "patience"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+        if self.window < self.pred_horizon + 1:
+            raise ValueError(f"window ({self.window}) must be at least pred_horizon + 1 ({self.pred_horizon + 1})")
+
+
+@dataclasses.dataclass
+class EncodedSplit:
+    """One split as model inputs: ``states (N, T+1, D)`` normalised, ``actions (N, T, 3)``."""
+
+    states: torch.Tensor
+    actions: torch.Tensor
+
+
+def choose_device(device: str = "auto") -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def encode_split(dataset: RopeDataset, split: str, normalizer: Normalizer | None = None) -> tuple[EncodedSplit, Normalizer]:
+    """State vectors of ``split``; fits the normaliser on it when none is given."""
+    points, actions = dataset.subset(split)
+    states = kinematics.encode(torch.from_numpy(points).double()).float()
+    actions = torch.from_numpy(actions)
+    if normalizer is None:
+        normalizer = Normalizer.fit(states, actions)
+    normalized_actions = torch.cat([actions[..., :1], normalizer.normalize_displacement(actions[..., 1:])], dim=-1)
+    return EncodedSplit(normalizer.normalize_state(states), normalized_actions), normalizer
+
+
+def positions_error(normalizer: Normalizer, link_length_m: float) -> ErrorFn:
+    """Error on rope points after forward kinematics: ``0.5 * sum |dp / link|^2`` over points."""
+
+    def error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        p = kinematics.decode(normalizer.denormalize_state(prediction), link_length_m)
+        q = kinematics.decode(normalizer.denormalize_state(target), link_length_m)
+        return 0.5 * ((p - q) / link_length_m).square().sum((-1, -2))
+
+    return error
+
+
+def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
+    batches = [rows[i : i + batch_size] for i in range(0, len(rows), batch_size)]
+    return batches[:limit] if limit else batches
+
+
+@torch.no_grad()
+def validation_loss(model: RSSM, split: EncodedSplit, window: int, batch_size: int, error: ErrorFn) -> dict[str, float]:
+    """Mean loss parts over the fixed validation windows (eval mode: no sampling)."""
+    model.eval()
+    rows = fixed_windows(split.states.shape[0], split.states.shape[1], window)
+    totals: dict[str, float] = {}
+    for batch in _batches(rows, batch_size, 0):
+        _, parts = model.loss(*gather(split.states, split.actions, batch, window), error=error)
+        for key, value in parts.items():
+            totals[key] = totals.get(key, 0.0) + value * len(batch)
+    return {key: value / len(rows) for key, value in totals.items()}
+
+
+class _Metrics:
+    """``metrics.csv`` (rewritten from the history, so a resumed run never duplicates rows) and
+    TensorBoard scalars when tensorboard is installed."""
+
+    def __init__(self, out: Path):
+        self.path = out / METRICS
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tensorboard = SummaryWriter(str(out / "tensorboard"))
+        except ImportError:
+            self.tensorboard = None
+
+    def write(self, history: list[dict]) -> None:
+        with open(self.path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(history[0]))
+            writer.writeheader()
+            writer.writerows(history)
+        if self.tensorboard is not None:
+            for key, value in history[-1].items():
+                if key != "epoch":
+                    self.tensorboard.add_scalar(key, value, history[-1]["epoch"])
+            self.tensorboard.flush()
+
+
+def train(
+    data_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: TrainConfig,
+    device: str = "auto",
+    progress: Callable[[int, int, dict], None] | None = None,
+) -> dict:
+    """Train (or resume) the run in ``out_dir``; returns the final ``training`` record.
+
+    ``progress(done_batches, total_batches, postfix)`` is called after every batch.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dev = choose_device(device)
+    dataset = load_dataset(data_dir)
+    n_states = dataset.states.shape[1]
+    if config.window > n_states:
+        raise ValueError(f"window of {config.window} states is longer than the trajectories ({n_states} states)")
+    if dataset.split("val").size == 0 or dataset.split("train").size == 0:
+        raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
+    train_split, normalizer = encode_split(dataset, "train")
+    val_split, _ = encode_split(dataset, "val", normalizer)
+    train_split = EncodedSplit(train_split.states.to(dev), train_split.actions.to(dev))
+    val_split = EncodedSplit(val_split.states.to(dev), val_split.actions.to(dev))
+    normalizer = normalizer.to(dev)
+
+    model_cfg = model_config(
+        config.model,
+        dataset.n_segments,
+        dataset.link_length_m,
+        loss_space=config.loss_space,
+        pred_horizon=config.pred_horizon,
+    )
+    torch.manual_seed(config.seed)
+    model = RSSM(model_cfg).to(dev)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    error = positions_error(normalizer, dataset.link_length_m) if config.loss_space == "positions" else state_error
+    data_record = {"manifest_hash": manifest_hash(dataset.manifest), "path": str(data_dir), "n_trajectories": int(dataset.states.shape[0])}
+    state = {"epoch": 0, "history": [], "best_val": float("inf"), "bad_epochs": 0, "finished": ""}
+
+    if (out / LAST).exists():
+        state = _resume(out / LAST, config, data_record, model, optimizer)
+        if state["finished"]:
+            log.info("%s already finished (%s)", out, state["finished"])
+            return _record(config, state)
+        log.info("resuming %s at epoch %d", out, state["epoch"] + 1)
+
+    metrics = _Metrics(out)
+    n_train = train_split.states.shape[0]
+    per_epoch = len(_batches(epoch_windows(n_train, n_states, config.window, np.random.default_rng(0)), config.batch_size, config.max_batches_per_epoch))
+    total, done = per_epoch * config.epochs, per_epoch * state["epoch"]
+    for epoch in range(state["epoch"], config.epochs):
+        rng = np.random.default_rng([config.seed, epoch])
+        torch.manual_seed(int(rng.integers(2**62)))
+        rows = epoch_windows(n_train, n_states, config.window, rng)
+        model.train()
+        start, sums, count = time.perf_counter(), {}, 0
+        for batch in _batches(rows, config.batch_size, config.max_batches_per_epoch):
+            loss, parts = model.loss(*gather(train_split.states, train_split.actions, batch, config.window), error=error)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            optimizer.step()
+            for key, value in parts.items():
+                sums[key] = sums.get(key, 0.0) + value * len(batch)
+            count += len(batch)
+            done += 1
+            if progress:
+                progress(done, total, {"epoch": epoch + 1, "loss": parts["loss"]})
+        seconds = time.perf_counter() - start
+        val = validation_loss(model, val_split, config.window, config.batch_size, error)
+        row = {"epoch": epoch + 1, **{f"train_{k}": v / count for k, v in sums.items()}, **{f"val_{k}": v for k, v in val.items()}}
+        row.update(seconds=seconds, windows_per_s=count / seconds)
+        state["history"].append(row)
+        state["epoch"] = epoch + 1
+        metrics.write(state["history"])
+        improved = val["loss"] < state["best_val"]
+        if improved:
+            state["best_val"], state["bad_epochs"] = val["loss"], 0
+        else:
+            state["bad_epochs"] += 1
+        if state["bad_epochs"] >= config.patience:
+            state["finished"] = f"early stopping after epoch {epoch + 1}"
+        elif epoch + 1 == config.epochs:
+            state["finished"] = f"reached {config.epochs} epochs"
+        training = _record(config, state)
+        if improved:
+            save_checkpoint(out / BEST, config.model, model, normalizer, data_record, training)
+        save_checkpoint(out / LAST, config.model, model, normalizer, data_record, {**training, "optimizer": optimizer.state_dict()})
+        log.info("epoch %d: train %.4g val %.4g (%.1f s)", epoch + 1, row["train_loss"], val["loss"], seconds)
+        if state["finished"]:
+            break
+    return _record(config, state)
+
+
+def _record(config: TrainConfig, state: dict) -> dict:
+    return {"config": dataclasses.asdict(config), **{k: state[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")}}
+
+
+def _resume(path: Path, config: TrainConfig, data_record: dict, model: RSSM, optimizer: torch.optim.Optimizer) -> dict:
+    payload = read_checkpoint_dict(path)
+    saved = payload["training"]
+    changed = sorted(
+        k for k, v in dataclasses.asdict(config).items() if k not in _STOPPING and saved["config"].get(k) != v
+    )
+    if changed:
+        raise ValueError(f"{path.parent} holds a run with other settings ({', '.join(changed)}); use another --out")
+    if payload["data"]["manifest_hash"] != data_record["manifest_hash"]:
+        raise ValueError(f"{path.parent} was trained on other data ({payload['data']['path']}); use another --out")
+    model.load_state_dict(payload["state_dict"])
+    optimizer.load_state_dict(saved["optimizer"])
+    state = {k: saved[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")}
+    if state["epoch"] < config.epochs and state["bad_epochs"] < config.patience:
+        state["finished"] = ""  # stopping settings were raised: go on
+    return state

@@ -1,0 +1,116 @@
+"""Training runs and checkpoints: files, resume equals an uninterrupted run, refusals."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import pytest
+import torch
+
+from ropedreamer_core.cli import main
+from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ropedreamer_core.models.normalization import Normalizer
+from ropedreamer_core.models.registry import model_config
+from ropedreamer_core.models.rssm import RSSM
+from ropedreamer_core.training.trainer import TrainConfig, train
+
+TINY = TrainConfig(model="rssm-tiny", epochs=3, batch_size=2, window=12, lr=1e-3, pred_horizon=4)
+
+
+def metrics_rows(run) -> list[dict]:
+    with open(run / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_resumed_run_continues_at_the_next_epoch_and_matches_an_uninterrupted_one(tiny_dataset_dir, tmp_path):
+    straight = train(tiny_dataset_dir, tmp_path / "straight", TINY)
+    assert straight["epoch"] == 3 and straight["finished"] == "reached 3 epochs"
+
+    killed = train(tiny_dataset_dir, tmp_path / "resumed", dataclasses.replace(TINY, epochs=2))
+    assert killed["epoch"] == 2 and len(metrics_rows(tmp_path / "resumed")) == 2
+    resumed = train(tiny_dataset_dir, tmp_path / "resumed", TINY)
+    assert [row["epoch"] for row in metrics_rows(tmp_path / "resumed")] == ["1", "2", "3"]
+    assert [h["train_loss"] for h in resumed["history"]] == [h["train_loss"] for h in straight["history"]]
+    a = torch.load(tmp_path / "straight" / "last.pt", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "resumed" / "last.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # a finished run is not trained again
+    again = train(tiny_dataset_dir, tmp_path / "resumed", TINY)
+    assert again["epoch"] == 3 and len(metrics_rows(tmp_path / "resumed")) == 3
+
+
+def test_best_checkpoint_is_the_best_validation_epoch_and_loads_for_inference(tiny_dataset_dir, tmp_path):
+    record = train(tiny_dataset_dir, tmp_path / "run", dataclasses.replace(TINY, epochs=4))
+    best = load_checkpoint(tmp_path / "run" / "best.pt")
+    best_epoch = min(record["history"], key=lambda row: row["val_loss"])["epoch"]
+    assert best.training["epoch"] == best_epoch
+    assert best.name == "rssm-tiny" and best.model.config.n_segments == 10
+    assert len(best.data["manifest_hash"]) == 16
+    best.check_rope(10, 0.01)
+    with pytest.raises(CheckpointError, match="rope of 10 segments of 10 mm, not 70 segments"):
+        best.check_rope(70, 0.01)
+
+
+def test_resume_refuses_other_settings(tiny_dataset_dir, tmp_path):
+    train(tiny_dataset_dir, tmp_path / "run", dataclasses.replace(TINY, epochs=1))
+    with pytest.raises(ValueError, match=r"other settings \(lr\)"):
+        train(tiny_dataset_dir, tmp_path / "run", dataclasses.replace(TINY, lr=5e-4))
+
+
+def test_positions_loss_space_trains(tiny_dataset_dir, tmp_path):
+    record = train(tiny_dataset_dir, tmp_path / "run", dataclasses.replace(TINY, epochs=2, loss_space="positions"))
+    assert record["history"][-1]["train_loss"] > 0
+    assert load_checkpoint(tmp_path / "run" / "best.pt").model.config.loss_space == "positions"
+
+
+def saved_model(path) -> tuple[RSSM, Normalizer]:
+    torch.manual_seed(0)
+    model = RSSM(model_config("rssm-tiny", n_segments=10)).eval()
+    d = model.config.state_dim
+    normalizer = Normalizer(torch.randn(d), torch.rand(d) + 0.5, torch.tensor([0.05, 0.04]))
+    save_checkpoint(path, "rssm-tiny", model, normalizer, {"manifest_hash": "0" * 16}, {"epoch": 1})
+    return model, normalizer
+
+
+def test_save_load_round_trip_gives_identical_forecasts(tmp_path):
+    from ropedreamer_core.models.forecaster import Forecaster
+
+    model, normalizer = saved_model(tmp_path / "m.pt")
+    loaded = load_checkpoint(tmp_path / "m.pt").forecaster()
+    points = torch.cumsum(torch.full((3, 5, 10, 3), 0.01 / 3**0.5), dim=2)
+    history = torch.tensor([[2.0, 0.05, 0.0]]).expand(3, 4, 3)
+    plan = torch.tensor([[2.0, 0.0, 0.05]]).expand(3, 7, 3)
+    assert torch.equal(loaded.predict(points, history, plan), Forecaster(model, normalizer).predict(points, history, plan))
+
+
+def test_unusable_checkpoint_files_are_refused_with_one_line(tmp_path):
+    saved_model(tmp_path / "m.pt")
+    payload = (tmp_path / "m.pt").read_bytes()
+    (tmp_path / "truncated.pt").write_bytes(payload[: len(payload) // 2])
+    (tmp_path / "text.pt").write_text("not a checkpoint\n")
+    torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
+    wrong_shape = torch.load(tmp_path / "m.pt", weights_only=True)
+    wrong_shape["config"]["d_rnn"] = 64
+    torch.save(wrong_shape, tmp_path / "shape.pt")
+    cases = {
+        "missing.pt": "does not exist",
+        "truncated.pt": "not a readable checkpoint",
+        "text.pt": "not a readable checkpoint",
+        "other.pt": "not a RopeDreamer checkpoint",
+        "shape.pt": "weights do not fit its config",
+    }
+    for name, message in cases.items():
+        with pytest.raises(CheckpointError, match=message) as error:
+            load_checkpoint(tmp_path / name)
+        assert "\n" not in str(error.value) and name in str(error.value)
+
+
+def test_cli_train_writes_a_run(tiny_dataset_dir, tmp_path, capsys):
+    out = tmp_path / "cli"
+    args = ["train", "--data", str(tiny_dataset_dir), "--model", "rssm-tiny", "--out", str(out), "--epochs", "1"]
+    assert main(args + ["--window", "12", "--batch-size", "2", "--pred-horizon", "4"]) == 0
+    assert "best validation loss" in capsys.readouterr().out
+    assert {p.name for p in out.iterdir()} >= {"best.pt", "last.pt", "metrics.csv"}
+    assert main(args + ["--window", "500"]) == 1
+    assert "longer than the trajectories (21 states)" in capsys.readouterr().err
