@@ -131,7 +131,8 @@ def _cmd_train(args: argparse.Namespace) -> None:
         pred_horizon=args.pred_horizon,
     )
     bar = progress_bar("train", "batch")
-    record = train(args.data, args.out, config, device=args.device, progress=lambda done, total, _: bar(done, total))
+    record = train(args.data, args.out, config, device=args.device, progress=bar)
+    bar.close()
     history = record["history"]
     if history:
         best = min(history, key=lambda row: row["val_loss"])
@@ -181,6 +182,16 @@ def _cmd_bench_model(args: argparse.Namespace) -> None:
         )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> None:
+    from ropedreamer_core.evaluation.report import evaluate
+
+    report = evaluate(args.data, args.checkpoints, args.out, max_rollouts=args.rollouts, split=args.split, progress=progress_bar("evaluate", "model"))
+    if report["rollouts"] < args.rollouts:
+        print(f"note: the {args.split} split holds {report['rollouts']} rollouts, fewer than the {args.rollouts} asked for")
+    print((Path(args.out) / "report.md").read_text(), end="")
+    print(f"report.json, report.md and figures in {args.out}")
 
 
 def _cmd_demo(args: argparse.Namespace) -> None:
@@ -250,9 +261,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.set_defaults(func=_cmd_bench_model)
 
+    p = sub.add_parser("evaluate", help="open-loop forecasts (5 warm-up, 50 steps) of checkpoints on a dataset split")
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint files (best.pt of each run)")
+    p.add_argument("--out", required=True, help="report directory")
+    p.add_argument("--rollouts", type=_positive_int, default=500, help="at most this many rollouts (default 500)")
+    p.add_argument("--split", choices=("train", "val", "test"), default="test")
+    p.set_defaults(func=_cmd_evaluate)
+
     p = sub.add_parser("demo", help="the main job on embedded defaults (what `make demo` runs)")
     p.add_argument("--out", default="demo_out", help="output directory (default demo_out)")
-    p.add_argument("--trajectories", type=_positive_int, default=4)
+    p.add_argument("--trajectories", type=_positive_int, default=10, help="trajectories to simulate (default 10, at least 3)")
     p.add_argument("--workers", type=_positive_int, default=2)
     p.set_defaults(func=_cmd_demo)
     return parser

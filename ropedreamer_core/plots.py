@@ -43,3 +43,91 @@ def plot_rope_states(states: Sequence[np.ndarray], titles: Sequence[str], path: 
     axes[0][0].legend(loc="best", fontsize=8)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+def plot_training_curves(history: Sequence[dict], path: str | os.PathLike, title: str = "") -> None:
+    """Training and validation loss (and their recon / pred / KL parts) per epoch, log scale."""
+    plt = _pyplot()
+    epochs = [row["epoch"] for row in history]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for split, style in (("train", "-"), ("val", "--")):
+        axes[0].plot(epochs, [row[f"{split}_loss"] for row in history], style, color="k", label=f"{split} loss")
+        for part, color in (("recon", "tab:blue"), ("pred", "tab:red"), ("kl", "tab:green")):
+            axes[1].plot(epochs, [row[f"{split}_{part}"] for row in history], style, color=color, label=f"{split} {part}")
+    best = min(history, key=lambda row: row["val_loss"])
+    axes[0].plot(best["epoch"], best["val_loss"], "o", mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})")
+    for ax in axes:
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("loss (recon + pred + beta KL)")
+    axes[1].set_ylabel("loss part")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_rmse_per_step(curves: dict[str, np.ndarray], path: str | os.PathLike, title: str = "") -> None:
+    """Open-loop RMSE [mm] per forecast step: one line (mean) and band (+-1 std) per model;
+    ``curves[name]`` is ``(R, H)`` per-rollout RMSE."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name, rmse in curves.items():
+        steps = np.arange(1, rmse.shape[1] + 1)
+        mean, std = rmse.mean(0), rmse.std(0)
+        (line,) = ax.plot(steps, mean, label=f"{name} ({rmse.shape[0]} rollouts)")
+        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    ax.set_ylim(bottom=0)
+    _save_per_step(fig, ax, "RMSE [mm]", path, title)
+
+
+def _save_per_step(fig, ax, ylabel: str, path: str | os.PathLike, title: str) -> None:
+    """Shared finish of the per-forecast-step figures."""
+    ax.set_xlabel("forecast step")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _pyplot().close(fig)
+
+
+def plot_forecast_overlay(
+    truth: np.ndarray, forecasts: dict[str, np.ndarray], steps: Sequence[int], path: str | os.PathLike, title: str = ""
+) -> None:
+    """XY overlay of true and forecast ropes at several forecast steps: ``truth (H, L, 3)``,
+    ``forecasts[name] (H, L, 3)`` [m]; ``steps`` are 1-based forecast steps. Truth in black."""
+    plt = _pyplot()
+    colors = ["tab:red", "tab:blue", "tab:green", "tab:orange"]
+    fig, axes = plt.subplots(1, len(steps), figsize=(4.6 * len(steps), 4.4), squeeze=False)
+    for ax, step in zip(axes[0], steps):
+        mm = 1e3 * truth[step - 1]
+        ax.plot(mm[:, 0], mm[:, 1], "-", color="k", lw=2.5, label="truth")
+        ax.plot(mm[0, 0], mm[0, 1], "k^", ms=7)
+        for (name, forecast), color in zip(forecasts.items(), colors):
+            f = 1e3 * forecast[step - 1]
+            ax.plot(f[:, 0], f[:, 1], "-", color=color, lw=1.8, label=name)
+            ax.plot(f[0, 0], f[0, 1], "^", color=color, ms=6)
+        ax.set_title(f"step {step}: {len(find_crossings(truth[step - 1]))} true crossing(s)", fontsize=10)
+        ax.set_xlabel("x [mm]")
+        ax.set_ylabel("y [mm]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_topology_per_step(curves: dict[str, np.ndarray], path: str | os.PathLike, title: str = "") -> None:
+    """Topology accuracy (share of exact Gauss-code matches) per forecast step, ``(H,)`` each."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name, accuracy in curves.items():
+        ax.plot(np.arange(1, accuracy.size + 1), 100 * accuracy, label=name)
+    ax.set_ylim(0, 100)
+    _save_per_step(fig, ax, "topology accuracy [%]", path, title)

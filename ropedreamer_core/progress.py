@@ -2,21 +2,27 @@
 
 from __future__ import annotations
 
-from typing import Callable
 
+class progress_bar:  # noqa: N801 - used like a function: progress_bar("train", "batch")
+    """A ``progress(done, total, postfix=None)`` callback drawing one tqdm bar; it closes when
+    done reaches total, or on :meth:`close` (e.g. after early stopping)."""
 
-def progress_bar(desc: str, unit: str) -> Callable[[int, int], None]:
-    """A ``progress(done, total)`` callback that draws one tqdm bar and closes it when done."""
-    from tqdm import tqdm
+    def __init__(self, desc: str, unit: str):
+        self.desc, self.unit = desc, unit
+        self.bar = None
 
-    bar: dict[str, tqdm] = {}
+    def __call__(self, done: int, total: int, postfix: dict | None = None) -> None:
+        from tqdm import tqdm
 
-    def update(done: int, total: int) -> None:
-        if "bar" not in bar:
-            bar["bar"] = tqdm(total=total, initial=done, desc=desc, unit=unit, dynamic_ncols=True)
+        if self.bar is None:
+            self.bar = tqdm(total=total, initial=done, desc=self.desc, unit=self.unit, dynamic_ncols=True)
         else:
-            bar["bar"].update(done - bar["bar"].n)
+            self.bar.update(done - self.bar.n)
+        if postfix:
+            self.bar.set_postfix(postfix, refresh=False)
         if done >= total:
-            bar["bar"].close()
+            self.close()
 
-    return update
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()

@@ -17,16 +17,27 @@ def short_trajectory():
     return plan, run_trajectory(sim, plan)
 
 
-@pytest.fixture(scope="session")
-def tiny_dataset_dir(tmp_path_factory):
-    """A 5-trajectory x 20-action dataset of a 10-segment rope (split 3/1/1)."""
+def _generate_small(tmp_path_factory, name: str, n_trajectories: int, n_actions: int, seed: int):
+    """A dataset of a 10-segment rope in a fresh temporary directory."""
     from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
     from ropedreamer_core.sim import RopeSceneConfig
 
-    out = tmp_path_factory.mktemp("tiny10")
-    spec = GenerationSpec(n_trajectories=5, n_actions=20, seed=1, shard_size=5, scene=RopeSceneConfig(n_segments=10))
+    out = tmp_path_factory.mktemp(name)
+    spec = GenerationSpec(n_trajectories, n_actions, seed, shard_size=n_trajectories, scene=RopeSceneConfig(n_segments=10))
     generate_dataset(spec, out)
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset_dir(tmp_path_factory):
+    """A 5-trajectory x 20-action dataset of a 10-segment rope (split 3/1/1)."""
+    return _generate_small(tmp_path_factory, "tiny10", 5, 20, seed=1)
+
+
+@pytest.fixture(scope="session")
+def long_dataset_dir(tmp_path_factory):
+    """3 trajectories x 60 actions of a 10-segment rope: long enough for 5 + 50 step rollouts."""
+    return _generate_small(tmp_path_factory, "long10", 3, 60, seed=4)
 
 
 @pytest.fixture(autouse=True, scope="session")

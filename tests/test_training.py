@@ -111,6 +111,6 @@ def test_cli_train_writes_a_run(tiny_dataset_dir, tmp_path, capsys):
     args = ["train", "--data", str(tiny_dataset_dir), "--model", "rssm-tiny", "--out", str(out), "--epochs", "1"]
     assert main(args + ["--window", "12", "--batch-size", "2", "--pred-horizon", "4"]) == 0
     assert "best validation loss" in capsys.readouterr().out
-    assert {p.name for p in out.iterdir()} >= {"best.pt", "last.pt", "metrics.csv"}
+    assert {p.name for p in out.iterdir()} >= {"best.pt", "last.pt", "metrics.csv", "loss_curves.png"}
     assert main(args + ["--window", "500"]) == 1
     assert "longer than the trajectories (21 states)" in capsys.readouterr().err

@@ -17,6 +17,12 @@ each joint point, and letting both collide with the table duplicates every floor
 point). The capsules therefore collide only with each other, and one massless sphere of the rope's
 radius at every joint point (L + 1 of them) collides only with the table: the same contact set
 with half the constraint rows.
+
+Stability: a 1.3 g capsule has a rotational inertia of ~2e-8 kg m^2, and with the grasp weld at
+dt = 5 ms the held chain whipped at up to 3 m/s after a plain lift (some trajectories fell through
+the table). ``joint_armature`` (1e-7 kg m^2 per joint dof) removes this. The joints are damping
+dominated (inertial time constant armature / damping = 2 us, bending relaxation b / k = 10 s), so
+the armature does not change where the rope settles; it only keeps the integrator stable.
 """
 
 from __future__ import annotations
@@ -35,7 +41,8 @@ class RopeSceneConfig:
 
     Lengths in metres, time in seconds, stiffness in N*m/rad, damping in N*m*s/rad.
     Density (kg/m^3) is not given by the paper; 1000 gives 1.3 g per segment. The grasp weld is a
-    spring-damper with time constant ``grasp_timeconst_s`` (critically damped).
+    spring-damper with time constant ``grasp_timeconst_s`` (critically damped); ``joint_armature``
+    [kg m^2] is numerical rotor inertia (see the module docstring).
     """
 
     n_segments: int = 70
@@ -44,6 +51,7 @@ class RopeSceneConfig:
     density_kg_m3: float = 1000.0
     joint_stiffness: float = 0.005
     joint_damping: float = 0.05
+    joint_armature: float = 1e-7
     capsule_friction: float = 0.8
     floor_friction: float = 1.0
     grasp_timeconst_s: float = 0.01
@@ -135,6 +143,7 @@ def build_scene_xml(config: RopeSceneConfig) -> str:
         type="ball",
         stiffness=_fmt(config.joint_stiffness),
         damping=_fmt(config.joint_damping),
+        armature=_fmt(config.joint_armature),
     )
     world = ET.SubElement(root, "worldbody")
     ET.SubElement(

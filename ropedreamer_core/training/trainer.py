@@ -1,7 +1,8 @@
 """The training loop behind ``ropedreamer train``: seeded, resumable, early-stopped.
 
 A run directory holds ``best.pt`` (best validation loss so far), ``last.pt`` (the end of the
-latest epoch, with optimizer state, to resume from) and ``metrics.csv`` (one row per epoch).
+latest epoch, with optimizer state, to resume from), ``metrics.csv`` (one row per epoch) and
+``loss_curves.png``.
 Running the same command on the same directory resumes after a kill; every epoch draws its
 windows and noise from ``(seed, epoch)``, so a resumed run repeats what the killed one would
 have done.
@@ -31,7 +32,7 @@ from ropedreamer_core.training.windows import epoch_windows, fixed_windows, gath
 
 log = logging.getLogger(__name__)
 
-BEST, LAST, METRICS = "best.pt", "last.pt", "metrics.csv"
+BEST, LAST, METRICS, CURVES = "best.pt", "last.pt", "metrics.csv", "loss_curves.png"
 _STOPPING = ("epochs", "patience")
 """Settings a resumed run may change (to train longer)."""
 
@@ -211,7 +212,7 @@ def train(
             count += len(batch)
             done += 1
             if progress:
-                progress(done, total, {"epoch": epoch + 1, "loss": parts["loss"]})
+                progress(done, total, {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", "val": f"{state['best_val']:.3g}"})
         seconds = time.perf_counter() - start
         val = validation_loss(model, val_split, config.window, config.batch_size, error)
         row = {"epoch": epoch + 1, **{f"train_{k}": v / count for k, v in sums.items()}, **{f"val_{k}": v for k, v in val.items()}}
@@ -235,6 +236,10 @@ def train(
         log.info("epoch %d: train %.4g val %.4g (%.1f s)", epoch + 1, row["train_loss"], val["loss"], seconds)
         if state["finished"]:
             break
+    if state["history"]:
+        from ropedreamer_core.plots import plot_training_curves
+
+        plot_training_curves(state["history"], out / CURVES, title=f"{config.model} on {data_dir}")
     return _record(config, state)
 
 

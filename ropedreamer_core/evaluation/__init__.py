@@ -1,0 +1,1 @@
+"""Evaluation of forecasts: the paper's open-loop protocol and its metrics."""

@@ -1,0 +1,55 @@
+"""The paper's open-loop protocol (section V-B): warm up on ground truth, then forecast blind.
+
+A rollout takes ``warmup`` ground-truth states s_k..s_{k+w-1} with the actions between them, then
+forecasts s_{k+w}..s_{k+w+H-1} from the actions u_{k+w-1}..u_{k+w+H-2} alone. With the defaults
+(w = 5, H = 50) a rollout spans 55 states; a 100-action trajectory holds rollouts starting at
+k = 0 and, with ``stride``, at later offsets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ropedreamer_core.models.forecaster import Forecaster
+
+WARMUP, HORIZON = 5, 50
+
+
+def rollout_starts(n_trajectories: int, n_states: int, warmup: int, horizon: int, stride: int, limit: int = 0) -> np.ndarray:
+    """``(R, 2)`` rows ``[trajectory, first_state]`` of the rollouts, trajectory-major, at most
+    ``limit`` (0: all)."""
+    span = warmup + horizon
+    if span > n_states:
+        raise ValueError(f"a rollout spans {span} states but trajectories hold {n_states}")
+    rows = np.array([(t, k) for t in range(n_trajectories) for k in range(0, n_states - span + 1, stride)], dtype=np.int64)
+    return rows[:limit] if limit else rows
+
+
+def open_loop_forecasts(
+    forecaster: Forecaster,
+    states: np.ndarray,
+    actions: np.ndarray,
+    starts: np.ndarray,
+    warmup: int = WARMUP,
+    horizon: int = HORIZON,
+    batch: int = 256,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Forecasts and ground truth ``(R, horizon, L, 3)`` [m] for rollouts ``starts`` of
+    ``states (N, T+1, L, 3)`` and ``actions (N, T, 3)``."""
+    predicted, truth = [], []
+    for i in range(0, len(starts), batch):
+        rows = starts[i : i + batch]
+        t, k = rows[:, :1], rows[:, 1:2]
+        observed = k + np.arange(warmup)
+        future = k + warmup + np.arange(horizon)
+        latent = forecaster.observe(states[t, observed], actions[t, observed[:, :-1]])
+        predicted.append(forecaster.forecast(latent, actions[t, future - 1]).cpu().numpy())
+        truth.append(states[t, future])
+    return np.concatenate(predicted), np.concatenate(truth)
+
+
+def rmse_mm(predicted: np.ndarray | torch.Tensor, truth: np.ndarray) -> np.ndarray:
+    """Root mean square point error over the rope [mm]: ``(..., L, 3)`` pairs -> ``(...)``."""
+    error = np.asarray(predicted, dtype=np.float64) - np.asarray(truth, dtype=np.float64)
+    return 1e3 * np.sqrt(np.square(error).sum(-1).mean(-1))

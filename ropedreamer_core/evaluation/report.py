@@ -1,0 +1,127 @@
+"""``ropedreamer evaluate``: the open-loop protocol over the test split for several checkpoints.
+
+Writes ``report.json`` (per-step RMSE mean/std [mm], topology accuracy, latency, rollout count),
+``report.md`` (the table) and figures ``rmse_per_step.png``, ``topology_per_step.png`` and
+``overlay_t20.png`` into the report directory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ropedreamer_core.data.dataset import load_dataset
+from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, open_loop_forecasts, rmse_mm, rollout_starts
+from ropedreamer_core.models.checkpoint import load_checkpoint
+from ropedreamer_core.models.forecaster import Forecaster
+from ropedreamer_core.topology import gauss_code
+
+TABLE_STEPS = (1, 10, 30, 50)
+ROLLOUT_STRIDE = 23
+"""Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
+
+
+def topology_matches(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """``(R, H)`` booleans: the Gauss codes of forecast and true rope are equal."""
+    flat_p = predicted.reshape(-1, *predicted.shape[-2:])
+    flat_t = truth.reshape(-1, *truth.shape[-2:])
+    same = np.fromiter((gauss_code(p) == gauss_code(t) for p, t in zip(flat_p, flat_t)), dtype=bool, count=len(flat_p))
+    return same.reshape(predicted.shape[:2])
+
+
+def step_latency_ms(forecaster: Forecaster, states: np.ndarray, actions: np.ndarray, repeats: int = 200) -> float:
+    """Median wall time of one forecast step at batch 1 (decoded to rope points), warm."""
+    latent = forecaster.observe(states[:1, :WARMUP], actions[:1, : WARMUP - 1])
+    plan = actions[:1, WARMUP - 1 : WARMUP]
+    for _ in range(20):
+        forecaster.forecast(latent, plan)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        forecaster.forecast(latent, plan)
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def evaluate(
+    data_dir: str | os.PathLike,
+    checkpoints: list[str],
+    out_dir: str | os.PathLike,
+    max_rollouts: int = 500,
+    split: str = "test",
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Evaluate every checkpoint on the same rollouts; returns the report dict."""
+    from ropedreamer_core.plots import plot_forecast_overlay, plot_rmse_per_step, plot_topology_per_step
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dataset = load_dataset(data_dir)
+    states, actions = dataset.subset(split)
+    if len(states) == 0:
+        raise ValueError(f"{data_dir} has no {split} trajectories")
+    starts = rollout_starts(len(states), states.shape[1], WARMUP, HORIZON, ROLLOUT_STRIDE, limit=max_rollouts)
+    report = {
+        "data": str(data_dir),
+        "split": split,
+        "rollouts": int(len(starts)),
+        "rollouts_requested": max_rollouts,
+        "warmup": WARMUP,
+        "horizon": HORIZON,
+        "models": {},
+    }
+    curves, forecasts, truth = {}, {}, None
+    for i, path in enumerate(checkpoints):
+        checkpoint = load_checkpoint(path)
+        checkpoint.check_rope(dataset.n_segments, dataset.link_length_m)
+        forecaster = checkpoint.forecaster()
+        predicted, truth = open_loop_forecasts(forecaster, states, actions, starts)
+        rmse = rmse_mm(predicted, truth)
+        topology = topology_matches(predicted, truth)
+        label = f"{checkpoint.name} ({Path(path).parent.name})"
+        curves[label] = rmse
+        forecasts[label] = predicted
+        report["models"][label] = {
+            "checkpoint": str(path),
+            "rmse_mm_mean": rmse.mean(0).round(3).tolist(),
+            "rmse_mm_std": rmse.std(0).round(3).tolist(),
+            "topology_accuracy": topology.mean(0).round(4).tolist(),
+            "step_latency_ms_batch1": round(step_latency_ms(forecaster, states, actions), 3),
+            "threads": torch.get_num_threads(),
+        }
+        if progress:
+            progress(i + 1, len(checkpoints))
+    true_topology = np.array([[gauss_code(s) != () for s in rollout] for rollout in truth])
+    report["true_states_with_crossings"] = round(float(true_topology.mean()), 4)
+    title = f"{split} split of {data_dir}: {len(starts)} rollouts, {WARMUP} warm-up steps"
+    plot_rmse_per_step(curves, out / "rmse_per_step.png", title=title)
+    plot_topology_per_step({k: np.array(v["topology_accuracy"]) for k, v in report["models"].items()}, out / "topology_per_step.png", title=title)
+    shown = int(np.argmax(true_topology[:, 19])) if true_topology[:, 19].any() else 0
+    plot_forecast_overlay(truth[shown], {k: v[shown] for k, v in forecasts.items()}, [20], out / "overlay_t20.png", title=f"rollout {shown}")
+    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    (out / "report.md").write_text(markdown_table(report))
+    return report
+
+
+def markdown_table(report: dict) -> str:
+    """The report as a Markdown table: RMSE mean +- std and topology accuracy at TABLE_STEPS."""
+    head = " | ".join(f"RMSE t={s} [mm]" for s in TABLE_STEPS) + " | " + " | ".join(f"topology t={s}" for s in TABLE_STEPS)
+    lines = [
+        f"{report['rollouts']} rollouts ({report['split']} split of {report['data']}), {report['warmup']} warm-up steps; "
+        f"{100 * report['true_states_with_crossings']:.0f}% of the true forecast states have crossings.",
+        "",
+        f"| model | {head} | step latency [ms] |",
+        "|---|" + "---|" * (2 * len(TABLE_STEPS) + 1),
+    ]
+    for name, m in report["models"].items():
+        rmse = " | ".join(f"{m['rmse_mm_mean'][s - 1]:.1f} ± {m['rmse_mm_std'][s - 1]:.1f}" for s in TABLE_STEPS)
+        topo = " | ".join(f"{100 * m['topology_accuracy'][s - 1]:.0f}%" for s in TABLE_STEPS)
+        lines.append(f"| {name} | {rmse} | {topo} | {m['step_latency_ms_batch1']:.2f} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,65 @@
+"""``ropedreamer evaluate``: report contents, topology matching, refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import torch
+
+from ropedreamer_core.cli import main
+from ropedreamer_core.data.dataset import load_dataset
+from ropedreamer_core.evaluation.report import topology_matches
+from ropedreamer_core.models.checkpoint import save_checkpoint
+from ropedreamer_core.models.normalization import Normalizer
+from ropedreamer_core.models.registry import model_config
+from ropedreamer_core.models.rssm import RSSM
+from ropedreamer_core.training.trainer import encode_split
+
+
+def write_checkpoint(path, data_dir, n_segments=10):
+    """An untrained tiny model with the dataset's own normalisation."""
+    torch.manual_seed(0)
+    model = RSSM(model_config("rssm-tiny", n_segments=n_segments)).eval()
+    if n_segments == 10:
+        _, normalizer = encode_split(load_dataset(data_dir), "train")
+    else:
+        d = model.config.state_dim
+        normalizer = Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))
+    save_checkpoint(path, "rssm-tiny", model, normalizer, {"manifest_hash": "0" * 16}, {"epoch": 0})
+
+
+def test_topology_matches_compare_gauss_codes_state_by_state():
+    straight = np.column_stack([np.arange(7.0), np.zeros(7), np.zeros(7)])
+    xy = [(0, 0), (2, 0), (3, 1), (2, 2), (1.5, 1), (1.5, -1), (4, -1)]
+    loop_over = np.column_stack([xy, [1, 1, 0.5, 0, 0, 0, 0]]).astype(float)
+    loop_under = loop_over * [1, 1, -1]
+    truth = np.stack([[straight, loop_over, loop_over], [loop_under, straight, loop_over]])
+    forecast = np.stack([[straight, loop_over, loop_under], [loop_under, loop_over, straight]])
+    assert topology_matches(forecast, truth).tolist() == [[True, True, False], [True, False, False]]
+
+
+def test_evaluate_writes_a_report_for_every_checkpoint(long_dataset_dir, tmp_path, capsys):
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        write_checkpoint(tmp_path / name / "best.pt", long_dataset_dir)
+    out = tmp_path / "report"
+    args = ["evaluate", "--data", str(long_dataset_dir), "--out", str(out), "--checkpoints"]
+    assert main(args + [str(tmp_path / "a" / "best.pt"), str(tmp_path / "b" / "best.pt")]) == 0
+    printed = capsys.readouterr().out
+    assert "holds 1 rollouts, fewer than the 500" in printed and "| rssm-tiny (a) |" in printed
+    report = json.loads((out / "report.json").read_text())
+    assert report["rollouts"] == 1 and report["horizon"] == 50
+    a, b = report["models"]["rssm-tiny (a)"], report["models"]["rssm-tiny (b)"]
+    assert a["rmse_mm_mean"] == b["rmse_mm_mean"]  # the same weights give the same forecasts
+    assert len(a["rmse_mm_mean"]) == 50 and all(0 < r < 1e4 for r in a["rmse_mm_mean"])
+    assert all(0.0 <= x <= 1.0 for x in a["topology_accuracy"])
+    assert {p.name for p in out.iterdir()} >= {"report.json", "report.md", "rmse_per_step.png", "topology_per_step.png", "overlay_t20.png"}
+
+
+def test_evaluate_refuses_a_checkpoint_for_another_rope(long_dataset_dir, tmp_path, capsys):
+    write_checkpoint(tmp_path / "l70.pt", long_dataset_dir, n_segments=70)
+    args = ["evaluate", "--data", str(long_dataset_dir), "--out", str(tmp_path / "r"), "--checkpoints", str(tmp_path / "l70.pt")]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "is for a rope of 70 segments of 10 mm, not 10 segments" in err and err.count("\n") == 1
