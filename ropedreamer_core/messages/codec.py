@@ -1,0 +1,200 @@
+"""Rope messages <-> numpy arrays, as CDR bytes (no ROS import; tested against rclpy).
+
+The ROS 2 topics of the project (see README "ROS 2 interfaces") carry
+
+- ``geometry_msgs/msg/PoseArray``: a rope state, one pose per point (position [m], orientation);
+- ``std_msgs/msg/Float64MultiArray``: an action plan, rows ``[segment, dx_m, dy_m]``;
+- ``trajectory_msgs/msg/MultiDOFJointTrajectory``: a forecast, one point per planned action,
+  one transform per rope point, ``time_from_start`` = action number (in seconds).
+
+Building these from Python message objects costs tens of milliseconds for a 50 x 70 forecast;
+writing the CDR bytes from the arrays directly costs well under one. Quaternions are (x, y, z, w)
+in messages, as in ROS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ropedreamer_core.messages.cdr import CdrReader, CdrWriter
+
+
+@dataclasses.dataclass(frozen=True)
+class Stamp:
+    """A ROS time: whole seconds and nanoseconds."""
+
+    sec: int = 0
+    nanosec: int = 0
+
+    @classmethod
+    def from_seconds(cls, seconds: float) -> "Stamp":
+        nanoseconds = int(round(seconds * 1e9))
+        return cls(nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
+
+    def seconds(self) -> float:
+        return self.sec + 1e-9 * self.nanosec
+
+
+def _write_header(w: CdrWriter, stamp: Stamp, frame_id: str) -> None:
+    w.int32(stamp.sec)
+    w.uint32(stamp.nanosec)
+    w.string(frame_id)
+
+
+def _read_header(r: CdrReader) -> tuple[Stamp, str]:
+    sec = r.int32()
+    return Stamp(sec, r.uint32()), r.string()
+
+
+def _poses(positions: np.ndarray, orientations: np.ndarray | None) -> np.ndarray:
+    """``(..., 7)`` float64 ``[x, y, z, qx, qy, qz, qw]``; identity orientations when None."""
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.shape[-1] != 3:
+        raise ValueError(f"positions must be (..., 3), got {positions.shape}")
+    if orientations is None:
+        orientations = np.broadcast_to([0.0, 0.0, 0.0, 1.0], (*positions.shape[:-1], 4))
+    orientations = np.asarray(orientations, dtype=np.float64)
+    if orientations.shape != (*positions.shape[:-1], 4):
+        raise ValueError(f"orientations must be {(*positions.shape[:-1], 4)}, got {orientations.shape}")
+    return np.concatenate([positions, orientations], axis=-1)
+
+
+# ------------------------------------------------------------------------------- PoseArray
+def write_pose_array(w: CdrWriter, positions: np.ndarray, orientations: np.ndarray | None = None, stamp: Stamp = Stamp(), frame_id: str = "world") -> CdrWriter:
+    """``positions (N, 3)`` [m], ``orientations (N, 4)`` (x, y, z, w) -> a PoseArray into ``w``."""
+    poses = _poses(positions, orientations)
+    _write_header(w, stamp, frame_id)
+    w.uint32(len(poses))
+    w.float64_block(poses)
+    return w
+
+
+def encode_pose_array(positions: np.ndarray, orientations: np.ndarray | None = None, stamp: Stamp = Stamp(), frame_id: str = "world") -> bytes:
+    """PoseArray CDR bytes (see :func:`write_pose_array`)."""
+    return write_pose_array(CdrWriter(), positions, orientations, stamp, frame_id).bytes()
+
+
+@dataclasses.dataclass(frozen=True)
+class PoseArrayData:
+    stamp: Stamp
+    frame_id: str
+    positions: np.ndarray
+    """``(N, 3)`` [m]"""
+    orientations: np.ndarray
+    """``(N, 4)`` (x, y, z, w)"""
+
+
+def decode_pose_array(data: bytes) -> PoseArrayData:
+    r = CdrReader(data)
+    stamp, frame_id = _read_header(r)
+    n = r.sequence_length(56)
+    poses = r.float64_block(7 * n).reshape(n, 7)
+    return PoseArrayData(stamp, frame_id, poses[:, :3], poses[:, 3:])
+
+
+# ------------------------------------------------------------------------ Float64MultiArray
+def write_action_plan(w: CdrWriter, actions: np.ndarray) -> CdrWriter:
+    """``(N, 3)`` rows ``[segment, dx_m, dy_m]`` -> a Float64MultiArray with layout ``[N, 3]``."""
+    actions = np.asarray(actions, dtype=np.float64).reshape(-1, 3)
+    w.uint32(2)
+    for label, size, stride in (("actions", len(actions), actions.size), ("segment_dx_dy", 3, 3)):
+        w.string(label)
+        w.uint32(size)
+        w.uint32(stride)
+    w.uint32(0)  # data_offset
+    w.uint32(actions.size)
+    w.float64_block(actions)
+    return w
+
+
+def encode_action_plan(actions: np.ndarray) -> bytes:
+    """Float64MultiArray CDR bytes of an action plan (see :func:`write_action_plan`)."""
+    return write_action_plan(CdrWriter(), actions).bytes()
+
+
+def decode_float64_multiarray(data: bytes) -> tuple[list[tuple[str, int, int]], np.ndarray]:
+    """Float64MultiArray CDR bytes -> (layout dims ``(label, size, stride)``, flat data)."""
+    r = CdrReader(data)
+    dims = []
+    for _ in range(r.sequence_length(12)):
+        label = r.string()
+        dims.append((label, r.uint32(), r.uint32()))
+    offset = r.uint32()
+    values = r.float64_block(r.sequence_length(8))
+    return dims, values[offset:]
+
+
+# ------------------------------------------------------------------ MultiDOFJointTrajectory
+def joint_names(n_points: int) -> list[str]:
+    return [f"segment_{i}" for i in range(n_points)]
+
+
+def write_forecast(
+    w: CdrWriter,
+    positions: np.ndarray,
+    orientations: np.ndarray | None = None,
+    stamp: Stamp = Stamp(),
+    frame_id: str = "world",
+    step_s: float = 1.0,
+) -> CdrWriter:
+    """Forecast ``positions (H, L, 3)`` [m] (and ``orientations (H, L, 4)``) -> a
+    MultiDOFJointTrajectory into ``w``: joints ``segment_0..``, point k at
+    ``time_from_start = (k+1) step_s``, no velocities or accelerations."""
+    poses = _poses(positions, orientations)
+    if poses.ndim != 3:
+        raise ValueError(f"a forecast is (H, L, 3) positions, got {np.shape(positions)}")
+    horizon, n_points = poses.shape[:2]
+    _write_header(w, stamp, frame_id)
+    w.uint32(n_points)
+    for name in joint_names(n_points):
+        w.string(name)
+    w.uint32(horizon)
+    for k in range(horizon):
+        w.uint32(n_points)
+        w.float64_block(poses[k])
+        w.uint32(0)  # velocities
+        w.uint32(0)  # accelerations
+        t = Stamp.from_seconds((k + 1) * step_s)
+        w.int32(t.sec)
+        w.uint32(t.nanosec)
+    return w
+
+
+def encode_forecast(positions: np.ndarray, orientations: np.ndarray | None = None, stamp: Stamp = Stamp(), frame_id: str = "world", step_s: float = 1.0) -> bytes:
+    """MultiDOFJointTrajectory CDR bytes of a forecast (see :func:`write_forecast`)."""
+    return write_forecast(CdrWriter(), positions, orientations, stamp, frame_id, step_s).bytes()
+
+
+@dataclasses.dataclass(frozen=True)
+class ForecastData:
+    stamp: Stamp
+    frame_id: str
+    joint_names: list[str]
+    positions: np.ndarray
+    """``(H, L, 3)`` [m]"""
+    orientations: np.ndarray
+    """``(H, L, 4)`` (x, y, z, w)"""
+    times_s: np.ndarray
+    """``(H,)`` time_from_start [s]"""
+
+
+def decode_forecast(data: bytes) -> ForecastData:
+    """MultiDOFJointTrajectory CDR bytes -> arrays (velocities/accelerations must be empty)."""
+    r = CdrReader(data)
+    stamp, frame_id = _read_header(r)
+    names = [r.string() for _ in range(r.sequence_length(5))]
+    horizon = r.sequence_length(20)
+    poses, times = [], []
+    for _ in range(horizon):
+        n = r.sequence_length(56)
+        poses.append(r.float64_block(7 * n).reshape(n, 7))
+        if r.uint32() or r.uint32():
+            raise ValueError("forecast points with velocities or accelerations are not supported")
+        sec = r.int32()
+        times.append(sec + 1e-9 * r.uint32())
+    if len({len(p) for p in poses}) > 1:
+        raise ValueError("forecast points hold different numbers of transforms")
+    stacked = np.stack(poses) if poses else np.zeros((0, len(names), 7))
+    return ForecastData(stamp, frame_id, names, stacked[..., :3], stacked[..., 3:], np.array(times))

@@ -1,0 +1,111 @@
+"""CDR codecs of the rope messages against rclpy's own serializer, in both directions.
+
+rclpy leaves alignment padding uninitialised (it differs from run to run), so equality is checked
+as: same length, rclpy deserialises our bytes to a message equal to the one it serialised, our
+decoder reads rclpy's bytes back to the arrays, and every byte outside the padding is identical.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ropedreamer_core.messages.cdr import CdrWriter
+from ropedreamer_core.messages.codec import (
+    Stamp,
+    decode_float64_multiarray,
+    decode_forecast,
+    decode_pose_array,
+    encode_action_plan,
+    encode_forecast,
+    encode_pose_array,
+    joint_names,
+    write_action_plan,
+    write_forecast,
+    write_pose_array,
+)
+
+from geometry_msgs.msg import Pose, PoseArray, Transform
+from rclpy import serialization
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+RNG = np.random.default_rng(5)
+
+
+def assert_same_message(writer: CdrWriter, msg) -> bytes:
+    ours, theirs = writer.bytes(), serialization.serialize_message(msg)
+    assert len(ours) == len(theirs)
+    assert serialization.deserialize_message(ours, type(msg)) == msg
+    padding = set(writer.padding)
+    assert all(ours[i] == theirs[i] for i in range(len(ours)) if i not in padding)
+    return ours
+
+
+def unit_quaternions(*shape):
+    q = RNG.normal(size=(*shape, 4))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+@pytest.mark.parametrize("frame_id", ["world", "", "base_link_7"])  # string lengths change the alignment
+def test_pose_array_bytes_equal_rclpy(frame_id):
+    positions, orientations = RNG.normal(size=(70, 3)), unit_quaternions(70)
+    msg = PoseArray()
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 12, 345, frame_id
+    for p, q in zip(positions, orientations):
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = map(float, p)
+        pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = map(float, q)
+        msg.poses.append(pose)
+    data = assert_same_message(write_pose_array(CdrWriter(), positions, orientations, Stamp(12, 345), frame_id), msg)
+    assert data == encode_pose_array(positions, orientations, Stamp(12, 345), frame_id)
+    back = decode_pose_array(serialization.serialize_message(msg))
+    assert back.stamp == Stamp(12, 345) and back.frame_id == frame_id
+    assert np.array_equal(back.positions, positions) and np.array_equal(back.orientations, orientations)
+
+
+def test_action_plan_bytes_equal_rclpy_and_decode():
+    plan = np.column_stack([RNG.integers(0, 70, 7), RNG.normal(scale=0.05, size=(7, 2))])
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="actions", size=7, stride=21), MultiArrayDimension(label="segment_dx_dy", size=3, stride=3)]
+    msg.data = plan.ravel().tolist()
+    data = assert_same_message(write_action_plan(CdrWriter(), plan), msg)
+    assert data == encode_action_plan(plan)
+    dims, values = decode_float64_multiarray(serialization.serialize_message(msg))
+    assert dims == [("actions", 7, 21), ("segment_dx_dy", 3, 3)] and np.array_equal(values.reshape(-1, 3), plan)
+    # what `ros2 topic pub ... "{data: [...]}"` sends: no layout
+    bare = serialization.serialize_message(Float64MultiArray(data=[3.0, 0.05, 0.0]))
+    assert decode_float64_multiarray(bare) == ([], pytest.approx(np.array([3.0, 0.05, 0.0])))
+
+
+@pytest.mark.parametrize(("horizon", "n_points", "frame_id"), [(3, 5, "world"), (50, 70, "map"), (1, 1, "")])
+def test_forecast_bytes_equal_rclpy(horizon, n_points, frame_id):
+    positions, orientations = RNG.normal(size=(horizon, n_points, 3)), unit_quaternions(horizon, n_points)
+    msg = MultiDOFJointTrajectory()
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 7, 999_999_999, frame_id
+    msg.joint_names = joint_names(n_points)
+    for k in range(horizon):
+        point = MultiDOFJointTrajectoryPoint()
+        for p, q in zip(positions[k], orientations[k]):
+            t = Transform()
+            t.translation.x, t.translation.y, t.translation.z = map(float, p)
+            t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w = map(float, q)
+            point.transforms.append(t)
+        point.time_from_start.sec = k + 1
+        msg.points.append(point)
+    data = assert_same_message(write_forecast(CdrWriter(), positions, orientations, Stamp(7, 999_999_999), frame_id), msg)
+    assert data == encode_forecast(positions, orientations, Stamp(7, 999_999_999), frame_id)
+    back = decode_forecast(serialization.serialize_message(msg))
+    assert back.joint_names == msg.joint_names and back.stamp == Stamp(7, 999_999_999)
+    assert np.array_equal(back.positions, positions) and np.array_equal(back.orientations, orientations)
+    assert np.array_equal(back.times_s, np.arange(1, horizon + 1))
+
+
+def test_decoders_refuse_truncated_and_foreign_bytes():
+    data = encode_forecast(RNG.normal(size=(4, 6, 3)))
+    with pytest.raises(ValueError, match="truncated|does not fit"):
+        decode_forecast(data[:-10])
+    with pytest.raises(ValueError, match="encapsulation"):
+        decode_pose_array(b"\x01\x00" + data[2:])
+    with pytest.raises(ValueError, match=r"orientations must be \(6, 4\)"):
+        encode_pose_array(np.zeros((6, 3)), np.zeros((5, 4)))
