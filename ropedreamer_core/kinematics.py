@@ -133,11 +133,11 @@ def encode(points, link_length_m: float | None = None):
     return state.numpy() if was_numpy else state
 
 
-def decode(state, link_length_m: float):
-    """State vectors ``(..., 3 + 4(L-1))`` -> rope points ``(..., L, 3)`` [m] by forward kinematics.
+def decode_with_frames(state, link_length_m: float):
+    """Forward kinematics with the link frames: ``(points (..., L, 3) [m], frames (..., L-1, 4))``.
 
-    Quaternions need not be unit (they are normalised); every decoded link is exactly
-    ``link_length_m`` long.
+    ``frames[..., i, :]`` is the world orientation (w, x, y, z) of link i+1, whose +x axis runs
+    from point i to point i+1. Numpy in, numpy out.
     """
     s, was_numpy = _as_tensor(state)
     n_points = n_points_of(s.shape[-1])
@@ -148,4 +148,13 @@ def decode(state, link_length_m: float):
     frames = frames / torch.linalg.vector_norm(frames, dim=-1, keepdim=True)
     steps = link_length_m * quat_x_axis(frames)
     points = torch.cat([p0.unsqueeze(-2), p0.unsqueeze(-2) + torch.cumsum(steps, dim=-2)], dim=-2)
-    return points.numpy() if was_numpy else points
+    return (points.numpy(), frames.numpy()) if was_numpy else (points, frames)
+
+
+def decode(state, link_length_m: float):
+    """State vectors ``(..., 3 + 4(L-1))`` -> rope points ``(..., L, 3)`` [m] by forward kinematics.
+
+    Quaternions need not be unit (they are normalised); every decoded link is exactly
+    ``link_length_m`` long.
+    """
+    return decode_with_frames(state, link_length_m)[0]

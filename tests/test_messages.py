@@ -76,6 +76,9 @@ def test_action_plan_bytes_equal_rclpy_and_decode():
     # what `ros2 topic pub ... "{data: [...]}"` sends: no layout
     bare = serialization.serialize_message(Float64MultiArray(data=[3.0, 0.05, 0.0]))
     assert decode_float64_multiarray(bare) == ([], pytest.approx(np.array([3.0, 0.05, 0.0])))
+    empty = Float64MultiArray()
+    dims, values = decode_float64_multiarray(serialization.serialize_message(empty))
+    assert dims == [] and values.size == 0
 
 
 @pytest.mark.parametrize(("horizon", "n_points", "frame_id"), [(3, 5, "world"), (50, 70, "map"), (1, 1, "")])

@@ -49,9 +49,12 @@ class CdrWriter:
         self._raw(data + b"\x00")
 
     def float64_block(self, values: np.ndarray) -> None:
-        """Consecutive float64 fields (a struct of doubles, or an array of such structs)."""
-        self._align(8)
-        self._raw(np.ascontiguousarray(values, dtype="<f8").tobytes())
+        """Consecutive float64 fields (a struct of doubles, or an array of such structs); an empty
+        block writes nothing, not even alignment."""
+        data = np.ascontiguousarray(values, dtype="<f8").tobytes()
+        if data:
+            self._align(8)
+            self._raw(data)
 
     def bytes(self) -> bytes:
         return b"".join(self._parts)
@@ -92,6 +95,8 @@ class CdrReader:
 
     def float64_block(self, count: int) -> np.ndarray:
         """``count`` consecutive float64 values (a copy)."""
+        if count == 0:
+            return np.zeros(0)
         self._align(8)
         return np.frombuffer(self._take(8 * count), dtype="<f8").copy()
 

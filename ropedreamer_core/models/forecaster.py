@@ -67,6 +67,14 @@ class Forecaster:
         states = self.model.rollout(latent, self.normalize_actions(plan))
         return self.points_from_states(states) if decode else states
 
+    @torch.no_grad()
+    def forecast_poses(self, latent: Latent, plan) -> tuple[torch.Tensor, torch.Tensor]:
+        """Forecast points ``(B, H, L, 3)`` [m] and orientations ``(B, H, L, 4)`` (w, x, y, z):
+        point i carries the frame of the link from point i to i+1 (the last point the last link's)."""
+        states = self.model.rollout(latent, self.normalize_actions(plan))
+        points, frames = kinematics.decode_with_frames(self.normalizer.denormalize_state(states), self.link_length_m)
+        return points, torch.cat([frames, frames[..., -1:, :]], dim=-2)
+
     def predict(self, points, actions, plan) -> torch.Tensor:
         """:meth:`observe` the warm-up history, then :meth:`forecast` ``plan`` after it.
 

@@ -1,0 +1,74 @@
+"""Input checks for plans and states, and the pairing of states with executed actions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ropedreamer_core.history import ObservationHistory
+from ropedreamer_core.plans import check_rope_state, parse_action_plan
+
+
+def test_a_good_plan_is_returned_as_rows():
+    plan = parse_action_plan([3, 0.05, 0.0, 69, 0.0, -0.05], n_segments=70, max_step_m=0.1)
+    assert plan.shape == (2, 3) and plan[1, 0] == 69
+
+
+@pytest.mark.parametrize(
+    ("values", "dims", "message"),
+    [
+        ([], None, "empty action plan"),
+        ([3, 0.05], None, "2 values, not a multiple of 3"),
+        ([3, 0.05, 0.0], [("actions", 2, 6), ("xyz", 3, 3)], "layout says 2 x 3"),
+        ([3, np.inf, 0.0], None, "action 0 holds NaN or inf"),
+        ([3, 0.0, 0.0, -1, 0.0, 0.0], None, "action 1: segment -1 is not an integer in \\[0, 69\\]"),
+        ([1.5, 0.0, 0.0], None, "segment 1.5 is not an integer"),
+        ([3, 0.3, 0.4], None, "displacement 500 mm exceeds the limit of 100 mm"),
+    ],
+)
+def test_bad_plans_are_refused_with_the_reason(values, dims, message):
+    with pytest.raises(ValueError, match=message):
+        parse_action_plan(values, n_segments=70, max_step_m=0.1, dims=dims)
+
+
+def test_rope_state_checks():
+    rope = np.column_stack([0.01 * np.arange(10), np.zeros(10), np.full(10, 0.005)])
+    assert np.array_equal(check_rope_state(rope, 10, 0.01), rope)
+    with pytest.raises(ValueError, match="needs 10 points, got 9"):
+        check_rope_state(rope[:9], 10, 0.01)
+    stretched = rope.copy()
+    stretched[5:, 0] += 0.005
+    with pytest.raises(ValueError, match="link 4 is 15.0 mm long, not 10 mm"):
+        check_rope_state(stretched, 10, 0.01)
+    rope[3, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        check_rope_state(rope, 10, 0.01)
+
+
+def rope_at(x: float) -> np.ndarray:
+    return np.column_stack([x + 0.01 * np.arange(4), np.zeros(4), np.zeros(4)])
+
+
+def test_history_pairs_each_executed_action_with_the_state_after_it():
+    history = ObservationHistory(3)
+    history.add_state(rope_at(0.0), 1.0)
+    history.add_state(rope_at(0.0), 1.5)  # republished rest state: not a new step
+    assert history.window().states.shape == (1, 4, 3) and history.window().stamp_s == 1.5
+    for k in range(1, 5):
+        history.add_action([1, 0.01 * k, 0.0])
+        history.add_state(rope_at(float(k)), 2.0 + k)
+    window = history.window()
+    assert window.states[:, 0, 0].tolist() == [2.0, 3.0, 4.0]  # the last three steps
+    assert window.actions[:, 1].tolist() == pytest.approx([0.03, 0.04])  # the actions between them
+    assert window.stamp_s == 6.0 and history.steps == 4
+
+
+def test_history_refuses_two_actions_without_a_state_and_discards_on_request():
+    history = ObservationHistory(5)
+    history.add_state(rope_at(0.0), 0.0)
+    history.add_action([1, 0.01, 0.0])
+    with pytest.raises(ValueError, match="two executed actions"):
+        history.add_action([1, 0.02, 0.0])
+    history.discard_pending()
+    history.add_state(rope_at(1.0), 1.0)  # no pending action: the rest state is replaced
+    assert history.window().states.shape == (1, 4, 3) and history.steps == 0
