@@ -129,6 +129,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         max_batches_per_epoch=args.max_batches,
         loss_space=args.loss_space,
         pred_horizon=args.pred_horizon,
+        local_frame=args.frame == "local",
     )
     bar = progress_bar("train", "batch")
     record = train(args.data, args.out, config, device=args.device, progress=bar)
@@ -194,6 +195,34 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     print(f"report.json, report.md and figures in {args.out}")
 
 
+def _cmd_bag2data(args: argparse.Namespace) -> None:
+    from ropedreamer_core.bags.replay import bags_to_dataset
+
+    manifest = bags_to_dataset(args.bags, args.out, actions_per_trajectory=args.actions_per_trajectory, seed=args.seed)
+    replay = manifest["replay"]
+    for note in replay["notes"]:
+        print(f"note: {note}")
+    print(
+        f"wrote {replay['trajectories']} trajectories x {args.actions_per_trajectory} actions to {args.out} "
+        f"from runs of {replay['runs']} paired transitions ({replay['dropped_transitions']} dropped)"
+    )
+
+
+def _cmd_score_bag(args: argparse.Namespace) -> None:
+    from ropedreamer_core.bags.replay import score_bag
+
+    result = score_bag(args.bag, args.out)
+    for note in result["notes"]:
+        print(f"note: {note}")
+    steps = [s for s in (1, 10, 30, 50) if s <= len(result["rmse_mm_mean"])]
+    print(f"{result['scored']} of {result['forecasts']} forecasts scored against the states that followed them")
+    print("| step | " + " | ".join(str(s) for s in steps) + " |")
+    print("|---|" + "---|" * len(steps))
+    print("| RMSE [mm] | " + " | ".join(f"{result['rmse_mm_mean'][s - 1]:.1f}" for s in steps) + " |")
+    print("| topology accuracy | " + " | ".join(f"{100 * result['topology_accuracy'][s - 1]:.0f}%" for s in steps) + " |")
+    print(f"score.json and figures in {args.out}")
+
+
 def _cmd_demo(args: argparse.Namespace) -> None:
     from ropedreamer_core.demo import run_demo
 
@@ -240,7 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=_positive_float, default=1e-4, help="Adam learning rate (default 1e-4)")
     p.add_argument("--window", type=_positive_int, default=24, help="states per training window (default 24)")
     p.add_argument("--pred-horizon", type=_positive_int, default=8, help="open-loop steps of the pred loss (default 8)")
-    p.add_argument("--loss-space", choices=("state", "positions"), default="state", help="where errors are measured (default state)")
+    p.add_argument("--loss-space", choices=("state", "positions"), default="positions", help="errors of rope points after forward kinematics (positions, default) or of the state vector (state)")
+    p.add_argument("--frame", choices=("local", "world"), default="local", help="states relative to each window's first base point (local, default) or in the world frame")
     p.add_argument("--patience", type=_positive_int, default=10, help="early stopping after this many epochs without gain (default 10)")
     p.add_argument("--max-batches", type=int, default=0, help="cap batches per epoch (default 0: no cap)")
     p.add_argument("--seed", type=int, default=0)
@@ -268,6 +298,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rollouts", type=_positive_int, default=500, help="at most this many rollouts (default 500)")
     p.add_argument("--split", choices=("train", "val", "test"), default="test")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("bag2data", help="turn recorded bags into a dataset (the generator's format)")
+    p.add_argument("bags", nargs="+", help="bag directories (or .mcap files) with /rope/state and /rope/executed_action")
+    p.add_argument("--out", required=True, help="output dataset directory")
+    p.add_argument("--actions-per-trajectory", type=_positive_int, default=20, help="cut runs into trajectories of this many actions (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the train/val/test split")
+    p.set_defaults(func=_cmd_bag2data)
+
+    p = sub.add_parser("score-bag", help="score recorded /rope/forecast messages against the states that followed")
+    p.add_argument("bag", help="bag directory (or .mcap file)")
+    p.add_argument("--out", required=True, help="directory for score.json and figures")
+    p.set_defaults(func=_cmd_score_bag)
 
     p = sub.add_parser("demo", help="the main job on embedded defaults (what `make demo` runs)")
     p.add_argument("--out", default="demo_out", help="output directory (default demo_out)")

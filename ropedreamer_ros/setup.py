@@ -27,6 +27,7 @@ setup(
             f"sim = {PACKAGE}.sim_node:main",
             f"predictor = {PACKAGE}.predictor_node:main",
             f"recorder = {PACKAGE}.recorder_node:main",
+            f"bench = {PACKAGE}.bench:main",
         ],
     },
 )

@@ -53,22 +53,36 @@ def test_history_pairs_each_executed_action_with_the_state_after_it():
     history = ObservationHistory(3)
     history.add_state(rope_at(0.0), 1.0)
     history.add_state(rope_at(0.0), 1.5)  # republished rest state: not a new step
-    assert history.window().states.shape == (1, 4, 3) and history.window().stamp_s == 1.5
+    assert history.window().states.shape == (1, 4, 3) and history.window().stamp == 1.5
     for k in range(1, 5):
         history.add_action([1, 0.01 * k, 0.0])
         history.add_state(rope_at(float(k)), 2.0 + k)
     window = history.window()
     assert window.states[:, 0, 0].tolist() == [2.0, 3.0, 4.0]  # the last three steps
     assert window.actions[:, 1].tolist() == pytest.approx([0.03, 0.04])  # the actions between them
-    assert window.stamp_s == 6.0 and history.steps == 4
+    assert window.stamp == 6.0 and history.steps == 4
 
 
-def test_history_refuses_two_actions_without_a_state_and_discards_on_request():
-    history = ObservationHistory(5)
-    history.add_state(rope_at(0.0), 0.0)
-    history.add_action([1, 0.01, 0.0])
+def test_history_pairs_a_state_with_an_action_that_arrives_just_after_it():
+    history = ObservationHistory(4)
+    history.add_state(rope_at(0.0), 1.0)
+    history.add_state(rope_at(1.0), 2.0)  # the action of this change is still on the way
+    history.add_state(rope_at(1.0), 2.0)  # republished meanwhile
+    history.add_action([2, 0.05, 0.0])
+    window = history.window()
+    assert window.states[:, 0, 0].tolist() == [0.0, 1.0] and window.actions.tolist() == [[2, 0.05, 0.0]]
+
+
+def test_a_change_no_action_explains_restarts_the_history():
+    history = ObservationHistory(4)
+    history.add_state(rope_at(0.0), 1.0)
+    history.add_action([1, 0.05, 0.0])
+    history.add_state(rope_at(1.0), 2.0)
+    history.add_state(rope_at(2.0), 3.0)  # no action: unexplained for now
+    history.add_state(rope_at(3.0), 4.0)  # another change: the previous one never got its action
+    assert history.window().states[:, 0, 0].tolist() == [2.0] and history.restarts == 1
+    history.add_action([1, 0.0, 0.05])  # explains the change to 3.0
+    assert history.window().states[:, 0, 0].tolist() == [2.0, 3.0]
+    history.add_action([1, 0.0, 0.05])
     with pytest.raises(ValueError, match="two executed actions"):
-        history.add_action([1, 0.02, 0.0])
-    history.discard_pending()
-    history.add_state(rope_at(1.0), 1.0)  # no pending action: the rest state is replaced
-    assert history.window().states.shape == (1, 4, 3) and history.steps == 0
+        history.add_action([1, 0.0, -0.05])

@@ -1,7 +1,8 @@
 """``ropedreamer evaluate``: the open-loop protocol over the test split for several checkpoints.
 
 Writes ``report.json`` (per-step RMSE mean/std [mm], topology accuracy, latency, rollout count),
-``report.md`` (the table) and figures ``rmse_per_step.png``, ``topology_per_step.png`` and
+``report.md`` (the table, with the "no change" reference: the last observed state held for
+all 50 steps) and figures ``rmse_per_step.png``, ``topology_per_step.png`` and
 ``overlay_t20.png`` into the report directory.
 """
 
@@ -24,6 +25,7 @@ from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.topology import gauss_code
 
 TABLE_STEPS = (1, 10, 30, 50)
+NO_CHANGE = "no change (last observed state)"
 ROLLOUT_STRIDE = 23
 """Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
 
@@ -98,6 +100,17 @@ def evaluate(
         }
         if progress:
             progress(i + 1, len(checkpoints))
+    # reference: the rope does not move (the last warm-up state, repeated)
+    still = np.repeat(states[starts[:, 0], starts[:, 1] + WARMUP - 1][:, None], HORIZON, axis=1)
+    still_rmse = rmse_mm(still, truth)
+    curves[NO_CHANGE] = still_rmse
+    report["reference"] = {
+        NO_CHANGE: {
+            "rmse_mm_mean": still_rmse.mean(0).round(3).tolist(),
+            "rmse_mm_std": still_rmse.std(0).round(3).tolist(),
+            "topology_accuracy": topology_matches(still, truth).mean(0).round(4).tolist(),
+        }
+    }
     true_topology = np.array([[gauss_code(s) != () for s in rollout] for rollout in truth])
     report["true_states_with_crossings"] = round(float(true_topology.mean()), 4)
     title = f"{split} split of {data_dir}: {len(starts)} rollouts, {WARMUP} warm-up steps"
@@ -120,8 +133,10 @@ def markdown_table(report: dict) -> str:
         f"| model | {head} | step latency [ms] |",
         "|---|" + "---|" * (2 * len(TABLE_STEPS) + 1),
     ]
-    for name, m in report["models"].items():
+    rows = list(report["models"].items()) + list(report.get("reference", {}).items())
+    for name, m in rows:
         rmse = " | ".join(f"{m['rmse_mm_mean'][s - 1]:.1f} ± {m['rmse_mm_std'][s - 1]:.1f}" for s in TABLE_STEPS)
         topo = " | ".join(f"{100 * m['topology_accuracy'][s - 1]:.0f}%" for s in TABLE_STEPS)
-        lines.append(f"| {name} | {rmse} | {topo} | {m['step_latency_ms_batch1']:.2f} |")
+        latency = f"{m['step_latency_ms_batch1']:.2f}" if "step_latency_ms_batch1" in m else "-"
+        lines.append(f"| {name} | {rmse} | {topo} | {latency} |")
     return "\n".join(lines) + "\n"

@@ -6,12 +6,23 @@ normalisation and the kinematic chain, so callers never see normalised state vec
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 
 from ropedreamer_core import kinematics
+from ropedreamer_core.models.frames import shift_xy, window_origin
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.rssm import RSSM, Latent
+
+
+class Belief(NamedTuple):
+    """What the warm-up leaves: the model's ``latent`` and the ``origin_xy (B, 2)`` [m] of the
+    window-local frame it works in (zeros without ``local_frame``)."""
+
+    latent: Latent
+    origin_xy: torch.Tensor
 
 
 def as_tensor(x, device: torch.device, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -32,16 +43,11 @@ class Forecaster:
         self.link_length_m = model.config.link_length_m
 
     # ------------------------------------------------------------ conversions
-    def states_from_points(self, points) -> torch.Tensor:
-        """Normalised state vectors ``(..., D)`` of rope points ``(..., L, 3)``."""
+    def _check_points(self, points) -> torch.Tensor:
         points = as_tensor(points, self.device)
         if points.shape[-2:] != (self.n_segments, 3):
             raise ValueError(f"the model is for ropes of {self.n_segments} points, got points of shape {tuple(points.shape)}")
-        return self.normalizer.normalize_state(kinematics.encode(points))
-
-    def points_from_states(self, states: torch.Tensor) -> torch.Tensor:
-        """Rope points ``(..., L, 3)`` [m] of normalised state vectors ``(..., D)``."""
-        return kinematics.decode(self.normalizer.denormalize_state(states), self.link_length_m)
+        return points
 
     def normalize_actions(self, actions) -> torch.Tensor:
         """``(..., 3)`` raw actions -> model actions (segment kept, displacement normalised)."""
@@ -55,24 +61,29 @@ class Forecaster:
 
     # -------------------------------------------------------------- forecasts
     @torch.no_grad()
-    def observe(self, points, actions) -> Latent:
+    def observe(self, points, actions) -> Belief:
         """Warm-up: filter ``points (B, W, L, 3)`` and the ``actions (B, W-1, 3)`` between them
-        into the latent state at the last observed step."""
-        return self.model.observe(self.states_from_points(points), self.normalize_actions(actions)).last()
+        into the belief at the last observed step."""
+        states = kinematics.encode(self._check_points(points))
+        origin = window_origin(states) if self.model.config.local_frame else states.new_zeros(states.shape[0], 2)
+        normalized = self.normalizer.normalize_state(shift_xy(states, -origin))
+        return Belief(self.model.observe(normalized, self.normalize_actions(actions)).last(), origin)
+
+    def _rollout(self, belief: Belief, plan) -> torch.Tensor:
+        """Raw (world-frame) predicted state vectors ``(B, H, D)``."""
+        states = self.model.rollout(belief.latent, self.normalize_actions(plan))
+        return shift_xy(self.normalizer.denormalize_state(states), belief.origin_xy)
 
     @torch.no_grad()
-    def forecast(self, latent: Latent, plan, decode: bool = True) -> torch.Tensor:
-        """Open-loop forecast of ``plan (B, H, 3)`` from ``latent``: points ``(B, H, L, 3)`` [m]
-        (normalised state vectors ``(B, H, D)`` with ``decode=False``)."""
-        states = self.model.rollout(latent, self.normalize_actions(plan))
-        return self.points_from_states(states) if decode else states
+    def forecast(self, belief: Belief, plan) -> torch.Tensor:
+        """Open-loop forecast of ``plan (B, H, 3)`` after the warm-up: points ``(B, H, L, 3)`` [m]."""
+        return kinematics.decode(self._rollout(belief, plan), self.link_length_m)
 
     @torch.no_grad()
-    def forecast_poses(self, latent: Latent, plan) -> tuple[torch.Tensor, torch.Tensor]:
+    def forecast_poses(self, belief: Belief, plan) -> tuple[torch.Tensor, torch.Tensor]:
         """Forecast points ``(B, H, L, 3)`` [m] and orientations ``(B, H, L, 4)`` (w, x, y, z):
         point i carries the frame of the link from point i to i+1 (the last point the last link's)."""
-        states = self.model.rollout(latent, self.normalize_actions(plan))
-        points, frames = kinematics.decode_with_frames(self.normalizer.denormalize_state(states), self.link_length_m)
+        points, frames = kinematics.decode_with_frames(self._rollout(belief, plan), self.link_length_m)
         return points, torch.cat([frames, frames[..., -1:, :]], dim=-2)
 
     def predict(self, points, actions, plan) -> torch.Tensor:

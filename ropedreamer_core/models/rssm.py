@@ -55,6 +55,10 @@ class RSSMConfig:
     after forward kinematics, in link lengths."""
     pred_horizon: int = 8
     pred_stride: int = 4
+    local_frame: bool = False
+    """Feed states relative to the base-point XY of each window's first state
+    (:mod:`ropedreamer_core.models.frames`); the forecaster adds the origin back. ``ropedreamer
+    train`` sets it by default; False (world frame) is what checkpoints without the key mean."""
 
     def __post_init__(self) -> None:
         for name in ("n_segments", "d_embed", "d_action", "d_rnn", "d_z", "d_hidden", "pred_horizon", "pred_stride"):

@@ -25,6 +25,7 @@ from ropedreamer_core import kinematics
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
 from ropedreamer_core.models.checkpoint import read_checkpoint_dict, save_checkpoint
+from ropedreamer_core.models.frames import shift_xy, window_origin
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM, ErrorFn, state_error
@@ -52,8 +53,9 @@ class TrainConfig:
     max_batches_per_epoch: int = 0
     """Cap on batches per epoch (0: all windows of the training split)."""
     grad_clip: float = 100.0
-    loss_space: str = "state"
+    loss_space: str = "positions"
     pred_horizon: int = 8
+    local_frame: bool = True
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "window", "patience"):
@@ -67,10 +69,14 @@ class TrainConfig:
 
 @dataclasses.dataclass
 class EncodedSplit:
-    """One split as model inputs: ``states (N, T+1, D)`` normalised, ``actions (N, T, 3)``."""
+    """One split: raw state vectors ``states (N, T+1, D)`` (world frame, not normalised) and
+    model actions ``actions (N, T, 3)`` (displacements normalised)."""
 
     states: torch.Tensor
     actions: torch.Tensor
+
+    def to(self, device: torch.device) -> "EncodedSplit":
+        return EncodedSplit(self.states.to(device), self.actions.to(device))
 
 
 def choose_device(device: str = "auto") -> torch.device:
@@ -79,15 +85,33 @@ def choose_device(device: str = "auto") -> torch.device:
     return torch.device(device)
 
 
-def encode_split(dataset: RopeDataset, split: str, normalizer: Normalizer | None = None) -> tuple[EncodedSplit, Normalizer]:
-    """State vectors of ``split``; fits the normaliser on it when none is given."""
+def encode_split(
+    dataset: RopeDataset, split: str, normalizer: Normalizer | None = None, local_frame: bool = True, window: int = 24
+) -> tuple[EncodedSplit, Normalizer]:
+    """State vectors of ``split``; fits the normaliser on it when none is given (on states in
+    the frame of windows of ``window`` states when ``local_frame``)."""
     points, actions = dataset.subset(split)
     states = kinematics.encode(torch.from_numpy(points).double()).float()
     actions = torch.from_numpy(actions)
     if normalizer is None:
-        normalizer = Normalizer.fit(states, actions)
+        fit_states = states
+        if local_frame:
+            first = (torch.arange(states.shape[1]) // window) * window  # each state's window start
+            fit_states = torch.cat([states[..., :2] - states[:, first, :2], states[..., 2:]], dim=-1)
+        normalizer = Normalizer.fit(fit_states, actions)
     normalized_actions = torch.cat([actions[..., :1], normalizer.normalize_displacement(actions[..., 1:])], dim=-1)
-    return EncodedSplit(normalizer.normalize_state(states), normalized_actions), normalizer
+    return EncodedSplit(states, normalized_actions), normalizer
+
+
+def model_inputs(
+    split: EncodedSplit, rows: np.ndarray, window: int, normalizer: Normalizer, local_frame: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Windows ``rows`` of ``split`` as the model sees them: normalised states ``(n, window, D)``
+    (in the window-local frame when ``local_frame``) and actions ``(n, window - 1, 3)``."""
+    states, actions = gather(split.states, split.actions, rows, window)
+    if local_frame:
+        states = shift_xy(states, -window_origin(states))
+    return normalizer.normalize_state(states), actions
 
 
 def positions_error(normalizer: Normalizer, link_length_m: float) -> ErrorFn:
@@ -107,13 +131,16 @@ def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
 
 
 @torch.no_grad()
-def validation_loss(model: RSSM, split: EncodedSplit, window: int, batch_size: int, error: ErrorFn) -> dict[str, float]:
+def validation_loss(
+    model: RSSM, split: EncodedSplit, window: int, batch_size: int, normalizer: Normalizer, error: ErrorFn
+) -> dict[str, float]:
     """Mean loss parts over the fixed validation windows (eval mode: no sampling)."""
     model.eval()
     rows = fixed_windows(split.states.shape[0], split.states.shape[1], window)
     totals: dict[str, float] = {}
     for batch in _batches(rows, batch_size, 0):
-        _, parts = model.loss(*gather(split.states, split.actions, batch, window), error=error)
+        inputs = model_inputs(split, batch, window, normalizer, model.config.local_frame)
+        _, parts = model.loss(*inputs, error=error)
         for key, value in parts.items():
             totals[key] = totals.get(key, 0.0) + value * len(batch)
     return {key: value / len(rows) for key, value in totals.items()}
@@ -164,11 +191,9 @@ def train(
         raise ValueError(f"window of {config.window} states is longer than the trajectories ({n_states} states)")
     if dataset.split("val").size == 0 or dataset.split("train").size == 0:
         raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
-    train_split, normalizer = encode_split(dataset, "train")
+    train_split, normalizer = encode_split(dataset, "train", local_frame=config.local_frame, window=config.window)
     val_split, _ = encode_split(dataset, "val", normalizer)
-    train_split = EncodedSplit(train_split.states.to(dev), train_split.actions.to(dev))
-    val_split = EncodedSplit(val_split.states.to(dev), val_split.actions.to(dev))
-    normalizer = normalizer.to(dev)
+    train_split, val_split, normalizer = train_split.to(dev), val_split.to(dev), normalizer.to(dev)
 
     model_cfg = model_config(
         config.model,
@@ -176,6 +201,7 @@ def train(
         dataset.link_length_m,
         loss_space=config.loss_space,
         pred_horizon=config.pred_horizon,
+        local_frame=config.local_frame,
     )
     torch.manual_seed(config.seed)
     model = RSSM(model_cfg).to(dev)
@@ -202,7 +228,8 @@ def train(
         model.train()
         start, sums, count = time.perf_counter(), {}, 0
         for batch in _batches(rows, config.batch_size, config.max_batches_per_epoch):
-            loss, parts = model.loss(*gather(train_split.states, train_split.actions, batch, config.window), error=error)
+            inputs = model_inputs(train_split, batch, config.window, normalizer, model_cfg.local_frame)
+            loss, parts = model.loss(*inputs, error=error)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
@@ -214,7 +241,7 @@ def train(
             if progress:
                 progress(done, total, {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", "val": f"{state['best_val']:.3g}"})
         seconds = time.perf_counter() - start
-        val = validation_loss(model, val_split, config.window, config.batch_size, error)
+        val = validation_loss(model, val_split, config.window, config.batch_size, normalizer, error)
         row = {"epoch": epoch + 1, **{f"train_{k}": v / count for k, v in sums.items()}, **{f"val_{k}": v for k, v in val.items()}}
         row.update(seconds=seconds, windows_per_s=count / seconds)
         state["history"].append(row)

@@ -47,7 +47,6 @@ class PredictorNode(Node):
         self.forecaster = checkpoint.forecaster()
         self.n_points = self.forecaster.n_segments
         self.history = ObservationHistory(warmup)
-        self.state_stamp = None
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, "/rope/forecast", QOS_DEPTH)
         self.marker_pub = self.create_publisher(MarkerArray, "/rope/forecast/markers", QOS_DEPTH)
         self.create_subscription(PoseArray, "/rope/state", self.on_state, QOS_DEPTH, raw=True)
@@ -60,13 +59,11 @@ class PredictorNode(Node):
             state = decode_pose_array(data)
             positions = check_rope_state(state.positions, self.n_points, self.forecaster.link_length_m, self.link_tolerance)
         except ValueError as error:
-            self.history.discard_pending()
             self.get_logger().warning(f"ignored a state on /rope/state: {error}")
             return
-        if self.state_stamp is None:
+        if not self.history.ready:
             self.get_logger().info("first rope state received: forecasting plans from now on")
-        self.history.add_state(positions, state.stamp.seconds())
-        self.state_stamp = state.stamp
+        self.history.add_state(positions, state.stamp)
 
     def on_executed(self, data: bytes) -> None:
         try:
@@ -94,10 +91,10 @@ class PredictorNode(Node):
         points, frames = self.forecaster.forecast_poses(latent, plan[None])
         points = points[0].numpy().astype(np.float64)
         orientations = frames[0].numpy()[..., [1, 2, 3, 0]].astype(np.float64)  # -> ROS (x, y, z, w)
-        self.forecast_pub.publish(encode_forecast(points, orientations, self.state_stamp, self.frame_id))
+        self.forecast_pub.publish(encode_forecast(points, orientations, window.stamp, self.frame_id))
         latency_ms = 1e3 * (time.perf_counter() - start)
         if self.marker_pub.get_subscription_count() > 0:
-            self.marker_pub.publish(forecast_markers(points, self.frame_id, self.state_stamp))
+            self.marker_pub.publish(forecast_markers(points, self.frame_id, window.stamp))
         self.get_logger().debug(f"forecast of {len(plan)} steps published {latency_ms:.1f} ms after the plan arrived")
 
 

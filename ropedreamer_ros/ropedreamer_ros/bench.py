@@ -1,0 +1,120 @@
+"""``ros2 run ropedreamer_ros bench``: forecast latency and recorder throughput, over real DDS.
+
+Starts the installed ``predictor`` (with ``--checkpoint``) and ``recorder`` executables as their
+own processes, on loopback with the current ``ROS_DOMAIN_ID``, then from this process:
+
+- forecast latency: publishes a rope state and ``--plans`` plans of ``--horizon`` actions, one at
+  a time, and measures the time from publishing a plan to receiving its forecast (raw bytes,
+  plus decoding them to arrays with the core's CDR decoder): median and 90th percentile;
+- recorder throughput: publishes ``--messages`` PoseArray messages as fast as it can (reliable
+  QoS) and counts how many reached the bag: messages/s and losses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _start(executable: str, params: dict, log: Path) -> subprocess.Popen:
+    path = Path(sys.argv[0]).resolve().parent / executable
+    args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def _wait_for(log: Path, text: str, process: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while text not in log.read_text():
+        if process.poll() is not None or time.monotonic() > deadline:
+            raise SystemExit(f"bench: node did not start:\n{log.read_text()}")
+        time.sleep(0.1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", required=True, help="checkpoint for the predictor (e.g. an rssm-s best.pt)")
+    parser.add_argument("--plans", type=int, default=100)
+    parser.add_argument("--horizon", type=int, default=50)
+    parser.add_argument("--messages", type=int, default=10000)
+    args = parser.parse_args()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from ropedreamer_core.bags.writer import ROPE_TOPICS
+    from ropedreamer_core.messages.codec import decode_forecast, encode_action_plan, encode_pose_array
+    from ropedreamer_core.models.checkpoint import load_checkpoint
+
+    config = load_checkpoint(args.checkpoint).model.config
+    work = Path(tempfile.mkdtemp(prefix="ropedreamer_bench_"))
+    predictor = _start("predictor", {"checkpoint": args.checkpoint, "horizon": args.horizon}, work / "predictor.log")
+    recorder = _start("recorder", {"output_dir": str(work / "bag")}, work / "recorder.log")
+    rclpy.init()
+    node = rclpy.create_node("ropedreamer_bench")
+    try:
+        _wait_for(work / "predictor.log", "ready for ropes", predictor)
+        _wait_for(work / "recorder.log", "recording", recorder)
+        received: list[float] = []
+        node.create_subscription(MultiDOFJointTrajectory, "/rope/forecast", lambda b: (decode_forecast(b), received.append(time.perf_counter())), 10, raw=True)
+        state_pub = node.create_publisher(PoseArray, "/rope/state", QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        plan_pub = node.create_publisher(Float64MultiArray, "/rope/action", 10)
+        rope = np.column_stack([config.link_length_m * np.arange(config.n_segments), np.zeros(config.n_segments), np.full(config.n_segments, 0.005)])
+        rng = np.random.default_rng(0)
+        while node.count_subscribers("/rope/action") < 2 or node.count_subscribers("/rope/state") < 2:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        while "first rope state" not in (work / "predictor.log").read_text():
+            state_pub.publish(encode_pose_array(rope))
+            rclpy.spin_once(node, timeout_sec=0.1)
+        latencies = []
+        for _ in range(args.plans + 5):
+            heading = rng.uniform(0, 2 * np.pi, args.horizon)
+            plan = np.column_stack([np.full(args.horizon, config.n_segments // 2), 0.05 * np.cos(heading), 0.05 * np.sin(heading)])
+            before = len(received)
+            sent = time.perf_counter()
+            plan_pub.publish(encode_action_plan(plan))
+            while len(received) == before:
+                rclpy.spin_once(node, timeout_sec=0.01)
+            latencies.append(1e3 * (received[-1] - sent))
+        latencies = latencies[5:]  # warm-up
+        print(f"forecast latency, {args.horizon}-action plan, {config.n_segments}-point rope, {Path(args.checkpoint).name}: "
+              f"median {statistics.median(latencies):.1f} ms, p90 {np.percentile(latencies, 90):.1f} ms over {len(latencies)} plans")
+
+        data = encode_pose_array(rope)
+        start = time.perf_counter()
+        for _ in range(args.messages):
+            state_pub.publish(data)
+        publish_s = time.perf_counter() - start
+        time.sleep(2.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        predictor.send_signal(signal.SIGINT)
+        recorder.send_signal(signal.SIGINT)
+        predictor.wait(30)
+        recorder.wait(30)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([work / "bag"]) as reader:
+        recorded = sum(c.msgcount for c in reader.connections if c.topic == "/rope/state")
+    sent_states = args.messages
+    print(f"recorder: {args.messages} PoseArray published in {publish_s:.2f} s ({args.messages / publish_s:.0f} msg/s); "
+          f"{recorded} /rope/state messages in the bag (incl. the warm-up states), topics {len(ROPE_TOPICS)}; bag {work / 'bag'}")
+    if recorded < sent_states:
+        print(f"recorder lost {sent_states - recorded} messages")
+
+
+if __name__ == "__main__":
+    main()
