@@ -5,19 +5,34 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test venv bench-sim clean
+ROS_INSTALL := ros2_ws/install/ropedreamer_ros
+ROS_STAMP := $(ROS_INSTALL)/share/ropedreamer_ros/package.xml
+ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST PYTHONPATH=$(CURDIR)/$(ROS_INSTALL)/lib/python3.11/site-packages
+
+.PHONY: demo demo-offline test venv ros bench-sim bench-ros clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet pip==24.3.1
 	$(PY) -m pip install --quiet -r requirements.txt
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
 
 venv: $(STAMP)
 
-demo: $(STAMP)
-	$(VENV)/bin/ropedreamer demo --out demo_out
+$(ROS_STAMP): $(STAMP) $(wildcard ropedreamer_ros/*.* ropedreamer_ros/*/*)
+	cd ros2_ws && ../$(VENV)/bin/colcon build
+
+ros: $(ROS_STAMP)
+
+# the main job: sim + predictor (shipped checkpoint) + recorder over ROS 2, a 50-action plan, the bag scored
+demo: $(ROS_STAMP)
+	rm -rf demo_out
+	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/demo --out demo_out
+
+# offline: simulate a few trajectories, train a tiny model, evaluate it
+demo-offline: $(STAMP)
+	$(VENV)/bin/ropedreamer demo --out demo_offline
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -25,5 +40,8 @@ test: $(STAMP)
 bench-sim: $(STAMP)
 	$(VENV)/bin/ropedreamer bench-sim --actions 20
 
+bench-ros: $(ROS_STAMP)
+	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/bench --checkpoint ropedreamer_core/pretrained/rssm_s_ds200.pt
+
 clean:
-	rm -rf demo_out .pytest_cache
+	rm -rf demo_out demo_offline .pytest_cache ros2_ws/build ros2_ws/install ros2_ws/log

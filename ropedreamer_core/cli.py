@@ -129,7 +129,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         max_batches_per_epoch=args.max_batches,
         loss_space=args.loss_space,
         pred_horizon=args.pred_horizon,
-        local_frame=args.frame == "local",
+        frame=args.frame,
     )
     bar = progress_bar("train", "batch")
     record = train(args.data, args.out, config, device=args.device, progress=bar)
@@ -188,7 +188,10 @@ def _cmd_bench_model(args: argparse.Namespace) -> None:
 def _cmd_evaluate(args: argparse.Namespace) -> None:
     from ropedreamer_core.evaluation.report import evaluate
 
-    report = evaluate(args.data, args.checkpoints, args.out, max_rollouts=args.rollouts, split=args.split, progress=progress_bar("evaluate", "model"))
+    from ropedreamer_core.pretrained import default_checkpoint
+
+    checkpoints = args.checkpoints or [str(default_checkpoint())]
+    report = evaluate(args.data, checkpoints, args.out, max_rollouts=args.rollouts, split=args.split, progress=progress_bar("evaluate", "model"))
     if report["rollouts"] < args.rollouts:
         print(f"note: the {args.split} split holds {report['rollouts']} rollouts, fewer than the {args.rollouts} asked for")
     print((Path(args.out) / "report.md").read_text(), end="")
@@ -270,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=_positive_int, default=24, help="states per training window (default 24)")
     p.add_argument("--pred-horizon", type=_positive_int, default=8, help="open-loop steps of the pred loss (default 8)")
     p.add_argument("--loss-space", choices=("state", "positions"), default="positions", help="errors of rope points after forward kinematics (positions, default) or of the state vector (state)")
-    p.add_argument("--frame", choices=("local", "world"), default="local", help="states relative to each window's first base point (local, default) or in the world frame")
+    p.add_argument("--frame", choices=("canonical", "local", "world"), default="canonical", help="windows relative to their first state: translated and rotated (canonical, default), translated (local), or as recorded (world)")
     p.add_argument("--patience", type=_positive_int, default=10, help="early stopping after this many epochs without gain (default 10)")
     p.add_argument("--max-batches", type=int, default=0, help="cap batches per epoch (default 0: no cap)")
     p.add_argument("--seed", type=int, default=0)
@@ -293,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="open-loop forecasts (5 warm-up, 50 steps) of checkpoints on a dataset split")
     p.add_argument("--data", required=True, help="dataset directory")
-    p.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint files (best.pt of each run)")
+    p.add_argument("--checkpoints", nargs="+", help="checkpoint files (best.pt of each run; default: the shipped checkpoint)")
     p.add_argument("--out", required=True, help="report directory")
     p.add_argument("--rollouts", type=_positive_int, default=500, help="at most this many rollouts (default 500)")
     p.add_argument("--split", choices=("train", "val", "test"), default="test")

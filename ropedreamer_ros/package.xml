@@ -5,7 +5,7 @@
   <version>0.1.0</version>
   <description>ROS 2 nodes for RopeDreamer: rope simulator, learned-dynamics forecaster and MCAP recorder.</description>
   <maintainer email="ropedreamer@example.org">RopeDreamer developers</maintainer>
-  <license>MIT</license>
+  <license>Apache-2.0</license>
 
   <!-- ropedreamer_core (the ROS-free library: pip install -e . at the repository root) is a
        Python dependency with no rosdep key; see the repository README. -->

@@ -14,7 +14,7 @@ from ropedreamer_core.models.checkpoint import save_checkpoint
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM
-from ropedreamer_core.training.trainer import encode_split
+from ropedreamer_core.training.trainer import Split, fit_normalizer
 
 
 def write_checkpoint(path, data_dir, n_segments=10):
@@ -22,7 +22,7 @@ def write_checkpoint(path, data_dir, n_segments=10):
     torch.manual_seed(0)
     model = RSSM(model_config("rssm-tiny", n_segments=n_segments)).eval()
     if n_segments == 10:
-        _, normalizer = encode_split(load_dataset(data_dir), "train")
+        normalizer = fit_normalizer(Split.of(load_dataset(data_dir), "train"), window=24, frame="world")
     else:
         d = model.config.state_dim
         normalizer = Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))

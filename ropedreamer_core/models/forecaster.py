@@ -12,17 +12,17 @@ import numpy as np
 import torch
 
 from ropedreamer_core import kinematics
-from ropedreamer_core.models.frames import shift_xy, window_origin
+from ropedreamer_core.models.frames import WindowFrame, actions_to_frame, points_from_frame, points_to_frame, window_frame
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.rssm import RSSM, Latent
 
 
 class Belief(NamedTuple):
-    """What the warm-up leaves: the model's ``latent`` and the ``origin_xy (B, 2)`` [m] of the
-    window-local frame it works in (zeros without ``local_frame``)."""
+    """What the warm-up leaves: the model's ``latent`` and the ``frame`` it works in
+    (:mod:`ropedreamer_core.models.frames`)."""
 
     latent: Latent
-    origin_xy: torch.Tensor
+    frame: WindowFrame
 
 
 def as_tensor(x, device: torch.device, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -49,14 +49,15 @@ class Forecaster:
             raise ValueError(f"the model is for ropes of {self.n_segments} points, got points of shape {tuple(points.shape)}")
         return points
 
-    def normalize_actions(self, actions) -> torch.Tensor:
-        """``(..., 3)`` raw actions -> model actions (segment kept, displacement normalised)."""
+    def normalize_actions(self, actions, frame: WindowFrame) -> torch.Tensor:
+        """``(B, T, 3)`` raw world actions -> model actions (in ``frame``, displacement normalised)."""
         actions = as_tensor(actions, self.device)
         if actions.shape[-1] != 3:
             raise ValueError(f"actions must be rows [segment, dx, dy], got shape {tuple(actions.shape)}")
         segment = actions[..., :1]
         if bool(((segment < 0) | (segment >= self.n_segments) | (segment != segment.round())).any()):
             raise ValueError(f"segment indices must be integers in [0, {self.n_segments - 1}]")
+        actions = actions_to_frame(actions, frame)
         return torch.cat([segment, self.normalizer.normalize_displacement(actions[..., 1:])], dim=-1)
 
     # -------------------------------------------------------------- forecasts
@@ -64,27 +65,30 @@ class Forecaster:
     def observe(self, points, actions) -> Belief:
         """Warm-up: filter ``points (B, W, L, 3)`` and the ``actions (B, W-1, 3)`` between them
         into the belief at the last observed step."""
-        states = kinematics.encode(self._check_points(points))
-        origin = window_origin(states) if self.model.config.local_frame else states.new_zeros(states.shape[0], 2)
-        normalized = self.normalizer.normalize_state(shift_xy(states, -origin))
-        return Belief(self.model.observe(normalized, self.normalize_actions(actions)).last(), origin)
+        points = self._check_points(points)
+        frame = window_frame(points[:, 0], self.model.config.frame)
+        states = self.normalizer.normalize_state(kinematics.encode(points_to_frame(points, frame)))
+        return Belief(self.model.observe(states, self.normalize_actions(actions, frame)).last(), frame)
 
     def _rollout(self, belief: Belief, plan) -> torch.Tensor:
-        """Raw (world-frame) predicted state vectors ``(B, H, D)``."""
-        states = self.model.rollout(belief.latent, self.normalize_actions(plan))
-        return shift_xy(self.normalizer.denormalize_state(states), belief.origin_xy)
+        """Predicted raw state vectors ``(B, H, D)`` in the belief's frame."""
+        states = self.model.rollout(belief.latent, self.normalize_actions(plan, belief.frame))
+        return self.normalizer.denormalize_state(states)
 
     @torch.no_grad()
     def forecast(self, belief: Belief, plan) -> torch.Tensor:
         """Open-loop forecast of ``plan (B, H, 3)`` after the warm-up: points ``(B, H, L, 3)`` [m]."""
-        return kinematics.decode(self._rollout(belief, plan), self.link_length_m)
+        return points_from_frame(kinematics.decode(self._rollout(belief, plan), self.link_length_m), belief.frame)
 
     @torch.no_grad()
     def forecast_poses(self, belief: Belief, plan) -> tuple[torch.Tensor, torch.Tensor]:
         """Forecast points ``(B, H, L, 3)`` [m] and orientations ``(B, H, L, 4)`` (w, x, y, z):
         point i carries the frame of the link from point i to i+1 (the last point the last link's)."""
         points, frames = kinematics.decode_with_frames(self._rollout(belief, plan), self.link_length_m)
-        return points, torch.cat([frames, frames[..., -1:, :]], dim=-2)
+        half = 0.5 * belief.frame.yaw.reshape(-1, 1, 1)
+        yaw = torch.cat([torch.cos(half), torch.zeros_like(half), torch.zeros_like(half), torch.sin(half)], dim=-1)
+        frames = kinematics.quat_multiply(yaw.unsqueeze(-2).expand_as(frames), frames)  # back to world yaw
+        return points_from_frame(points, belief.frame), torch.cat([frames, frames[..., -1:, :]], dim=-2)
 
     def predict(self, points, actions, plan) -> torch.Tensor:
         """:meth:`observe` the warm-up history, then :meth:`forecast` ``plan`` after it.

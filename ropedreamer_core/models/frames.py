@@ -1,20 +1,68 @@
-"""The window-local frame: rope physics on a table does not depend on where the rope lies, so
-states enter the model with the XY of their base point taken relative to an origin, the base
-point of the first state of the window (``RSSMConfig.local_frame``).
+"""The frame a model sees rope windows in.
 
-In the state vector ``[p0, q1 ...]`` a shift of every point is a shift of ``p0`` alone.
+Rope physics on a table does not depend on where the rope lies or which way it points, so a
+window of states (and the actions in it) can be expressed relative to its first state:
+
+- ``world``: as recorded;
+- ``local``: translated so that the first state's base point (point 0) is at the XY origin;
+- ``canonical``: ``local`` and rotated about z so that the first state's end-to-end direction
+  (point 0 to point L-1, in XY) is +x. Displacements ``(dx, dy)`` rotate with it.
+
+Forecasts are mapped back to the world frame with the same transform.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
-
-def window_origin(states: torch.Tensor) -> torch.Tensor:
-    """Origins ``(B, 2)`` [m]: base-point XY of the first state of raw ``states (B, T, D)``."""
-    return states[:, 0, :2]
+FRAMES = ("world", "local", "canonical")
 
 
-def shift_xy(states: torch.Tensor, offset_xy: torch.Tensor) -> torch.Tensor:
-    """Raw state vectors ``(B, T, D)`` with ``offset_xy (B, 2)`` [m] added to the base point."""
-    return torch.cat([states[..., :2] + offset_xy[:, None, :], states[..., 2:]], dim=-1)
+class WindowFrame(NamedTuple):
+    """Per window: ``origin_xy (B, 2)`` [m] and ``yaw (B,)`` [rad] of the frame in the world."""
+
+    origin_xy: torch.Tensor
+    yaw: torch.Tensor
+
+
+def window_frame(first_points: torch.Tensor, kind: str) -> WindowFrame:
+    """The frame of windows whose first states are ``first_points (B, L, 3)`` [m]."""
+    if kind not in FRAMES:
+        raise ValueError(f"unknown frame {kind!r}; choose one of {', '.join(FRAMES)}")
+    batch = first_points.shape[0]
+    origin = first_points[:, 0, :2] if kind != "world" else first_points.new_zeros(batch, 2)
+    if kind == "canonical":
+        end_to_end = first_points[:, -1, :2] - first_points[:, 0, :2]
+        yaw = torch.atan2(end_to_end[:, 1], end_to_end[:, 0])
+    else:
+        yaw = first_points.new_zeros(batch)
+    return WindowFrame(origin, yaw)
+
+
+def _rotate_xy(xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Rotate ``xy (B, ..., 2)`` by ``yaw (B,)`` [rad] about z."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    shape = (-1,) + (1,) * (xy.ndim - 2)
+    c, s = c.reshape(shape), s.reshape(shape)
+    return torch.stack([c * xy[..., 0] - s * xy[..., 1], s * xy[..., 0] + c * xy[..., 1]], dim=-1)
+
+
+def points_to_frame(points: torch.Tensor, frame: WindowFrame) -> torch.Tensor:
+    """World points ``(B, ..., L, 3)`` [m] -> the window frame."""
+    shape = (points.shape[0],) + (1,) * (points.ndim - 2) + (2,)
+    xy = _rotate_xy(points[..., :2] - frame.origin_xy.reshape(shape), -frame.yaw)
+    return torch.cat([xy, points[..., 2:]], dim=-1)
+
+
+def points_from_frame(points: torch.Tensor, frame: WindowFrame) -> torch.Tensor:
+    """Window-frame points ``(B, ..., L, 3)`` [m] -> the world."""
+    shape = (points.shape[0],) + (1,) * (points.ndim - 2) + (2,)
+    xy = _rotate_xy(points[..., :2], frame.yaw) + frame.origin_xy.reshape(shape)
+    return torch.cat([xy, points[..., 2:]], dim=-1)
+
+
+def actions_to_frame(actions: torch.Tensor, frame: WindowFrame) -> torch.Tensor:
+    """Actions ``(B, T, 3)`` ``[segment, dx, dy]`` with the displacement rotated into the frame."""
+    return torch.cat([actions[..., :1], _rotate_xy(actions[..., 1:], -frame.yaw)], dim=-1)

@@ -55,15 +55,16 @@ class RSSMConfig:
     after forward kinematics, in link lengths."""
     pred_horizon: int = 8
     pred_stride: int = 4
-    local_frame: bool = False
-    """Feed states relative to the base-point XY of each window's first state
-    (:mod:`ropedreamer_core.models.frames`); the forecaster adds the origin back. ``ropedreamer
-    train`` sets it by default; False (world frame) is what checkpoints without the key mean."""
+    frame: str = "world"
+    """The frame windows are fed in: world, local or canonical (:mod:`ropedreamer_core.models.frames`);
+    the forecaster maps forecasts back. ``ropedreamer train`` picks canonical by default."""
 
     def __post_init__(self) -> None:
         for name in ("n_segments", "d_embed", "d_action", "d_rnn", "d_z", "d_hidden", "pred_horizon", "pred_stride"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.frame not in ("world", "local", "canonical"):
+            raise ValueError(f"frame must be world, local or canonical, got {self.frame!r}")
         if self.loss_space not in ("state", "positions"):
             raise ValueError(f"loss_space must be 'state' or 'positions', got {self.loss_space!r}")
 

@@ -25,7 +25,7 @@ from ropedreamer_core import kinematics
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
 from ropedreamer_core.models.checkpoint import read_checkpoint_dict, save_checkpoint
-from ropedreamer_core.models.frames import shift_xy, window_origin
+from ropedreamer_core.models.frames import actions_to_frame, points_to_frame, window_frame
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM, ErrorFn, state_error
@@ -55,7 +55,8 @@ class TrainConfig:
     grad_clip: float = 100.0
     loss_space: str = "positions"
     pred_horizon: int = 8
-    local_frame: bool = True
+    frame: str = "canonical"
+    """world, local or canonical (:mod:`ropedreamer_core.models.frames`)."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "window", "patience"):
@@ -68,15 +69,20 @@ class TrainConfig:
 
 
 @dataclasses.dataclass
-class EncodedSplit:
-    """One split: raw state vectors ``states (N, T+1, D)`` (world frame, not normalised) and
-    model actions ``actions (N, T, 3)`` (displacements normalised)."""
+class Split:
+    """One split of a dataset as tensors: ``points (N, T+1, L, 3)`` [m] and ``actions (N, T, 3)``
+    ``[segment, dx_m, dy_m]``, both in the world frame."""
 
-    states: torch.Tensor
+    points: torch.Tensor
     actions: torch.Tensor
 
-    def to(self, device: torch.device) -> "EncodedSplit":
-        return EncodedSplit(self.states.to(device), self.actions.to(device))
+    @classmethod
+    def of(cls, dataset: RopeDataset, name: str) -> "Split":
+        points, actions = dataset.subset(name)
+        return cls(torch.from_numpy(points), torch.from_numpy(actions))
+
+    def to(self, device: torch.device) -> "Split":
+        return Split(self.points.to(device), self.actions.to(device))
 
 
 def choose_device(device: str = "auto") -> torch.device:
@@ -85,33 +91,27 @@ def choose_device(device: str = "auto") -> torch.device:
     return torch.device(device)
 
 
-def encode_split(
-    dataset: RopeDataset, split: str, normalizer: Normalizer | None = None, local_frame: bool = True, window: int = 24
-) -> tuple[EncodedSplit, Normalizer]:
-    """State vectors of ``split``; fits the normaliser on it when none is given (on states in
-    the frame of windows of ``window`` states when ``local_frame``)."""
-    points, actions = dataset.subset(split)
-    states = kinematics.encode(torch.from_numpy(points).double()).float()
-    actions = torch.from_numpy(actions)
-    if normalizer is None:
-        fit_states = states
-        if local_frame:
-            first = (torch.arange(states.shape[1]) // window) * window  # each state's window start
-            fit_states = torch.cat([states[..., :2] - states[:, first, :2], states[..., 2:]], dim=-1)
-        normalizer = Normalizer.fit(fit_states, actions)
-    normalized_actions = torch.cat([actions[..., :1], normalizer.normalize_displacement(actions[..., 1:])], dim=-1)
-    return EncodedSplit(states, normalized_actions), normalizer
+def framed_windows(split: Split, rows: np.ndarray, window: int, frame: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """Windows ``rows`` of ``split`` in their ``frame``: raw state vectors ``(n, window, D)``
+    and actions ``(n, window - 1, 3)`` with world displacements rotated into the frame."""
+    points, actions = gather(split.points, split.actions, rows, window)
+    where = window_frame(points[:, 0], frame)
+    return kinematics.encode(points_to_frame(points, where)), actions_to_frame(actions, where)
 
 
-def model_inputs(
-    split: EncodedSplit, rows: np.ndarray, window: int, normalizer: Normalizer, local_frame: bool
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Windows ``rows`` of ``split`` as the model sees them: normalised states ``(n, window, D)``
-    (in the window-local frame when ``local_frame``) and actions ``(n, window - 1, 3)``."""
-    states, actions = gather(split.states, split.actions, rows, window)
-    if local_frame:
-        states = shift_xy(states, -window_origin(states))
-    return normalizer.normalize_state(states), actions
+def fit_normalizer(split: Split, window: int, frame: str) -> Normalizer:
+    """Normalisation statistics of the training windows (fixed windows from state 0)."""
+    rows = fixed_windows(split.points.shape[0], split.points.shape[1], window)
+    states, actions = framed_windows(split, rows, window, frame)
+    return Normalizer.fit(states, actions)
+
+
+def model_inputs(split: Split, rows: np.ndarray, window: int, normalizer: Normalizer, frame: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """Windows ``rows`` of ``split`` as the model sees them: normalised state vectors
+    ``(n, window, D)`` and actions ``(n, window - 1, 3)``, in the window ``frame``."""
+    states, actions = framed_windows(split, rows, window, frame)
+    displacement = normalizer.normalize_displacement(actions[..., 1:])
+    return normalizer.normalize_state(states), torch.cat([actions[..., :1], displacement], dim=-1)
 
 
 def positions_error(normalizer: Normalizer, link_length_m: float) -> ErrorFn:
@@ -132,14 +132,14 @@ def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
 
 @torch.no_grad()
 def validation_loss(
-    model: RSSM, split: EncodedSplit, window: int, batch_size: int, normalizer: Normalizer, error: ErrorFn
+    model: RSSM, split: Split, window: int, batch_size: int, normalizer: Normalizer, error: ErrorFn
 ) -> dict[str, float]:
     """Mean loss parts over the fixed validation windows (eval mode: no sampling)."""
     model.eval()
-    rows = fixed_windows(split.states.shape[0], split.states.shape[1], window)
+    rows = fixed_windows(split.points.shape[0], split.points.shape[1], window)
     totals: dict[str, float] = {}
     for batch in _batches(rows, batch_size, 0):
-        inputs = model_inputs(split, batch, window, normalizer, model.config.local_frame)
+        inputs = model_inputs(split, batch, window, normalizer, model.config.frame)
         _, parts = model.loss(*inputs, error=error)
         for key, value in parts.items():
             totals[key] = totals.get(key, 0.0) + value * len(batch)
@@ -191,8 +191,8 @@ def train(
         raise ValueError(f"window of {config.window} states is longer than the trajectories ({n_states} states)")
     if dataset.split("val").size == 0 or dataset.split("train").size == 0:
         raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
-    train_split, normalizer = encode_split(dataset, "train", local_frame=config.local_frame, window=config.window)
-    val_split, _ = encode_split(dataset, "val", normalizer)
+    train_split, val_split = Split.of(dataset, "train"), Split.of(dataset, "val")
+    normalizer = fit_normalizer(train_split, config.window, config.frame)
     train_split, val_split, normalizer = train_split.to(dev), val_split.to(dev), normalizer.to(dev)
 
     model_cfg = model_config(
@@ -201,7 +201,7 @@ def train(
         dataset.link_length_m,
         loss_space=config.loss_space,
         pred_horizon=config.pred_horizon,
-        local_frame=config.local_frame,
+        frame=config.frame,
     )
     torch.manual_seed(config.seed)
     model = RSSM(model_cfg).to(dev)
@@ -218,7 +218,7 @@ def train(
         log.info("resuming %s at epoch %d", out, state["epoch"] + 1)
 
     metrics = _Metrics(out)
-    n_train = train_split.states.shape[0]
+    n_train = train_split.points.shape[0]
     per_epoch = len(_batches(epoch_windows(n_train, n_states, config.window, np.random.default_rng(0)), config.batch_size, config.max_batches_per_epoch))
     total, done = per_epoch * config.epochs, per_epoch * state["epoch"]
     for epoch in range(state["epoch"], config.epochs):
@@ -228,7 +228,7 @@ def train(
         model.train()
         start, sums, count = time.perf_counter(), {}, 0
         for batch in _batches(rows, config.batch_size, config.max_batches_per_epoch):
-            inputs = model_inputs(train_split, batch, config.window, normalizer, model_cfg.local_frame)
+            inputs = model_inputs(train_split, batch, config.window, normalizer, model_cfg.frame)
             loss, parts = model.loss(*inputs, error=error)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

@@ -11,11 +11,12 @@ rope_sim:
     frame_id: world
 rope_predictor:
   ros__parameters:
-    checkpoint: ""          # a best.pt from `ropedreamer train` (required)
+    checkpoint: ""          # a best.pt from `ropedreamer train`; empty: the shipped checkpoint
     horizon: 50             # forecast steps per plan
     warmup: 5               # observed steps filtered into the latent state
     max_step_m: 0.1
     link_tolerance: 0.1     # relative link-length error accepted in /rope/state
+    threads: 1              # torch threads for inference
     frame_id: world
 rope_recorder:
   ros__parameters:

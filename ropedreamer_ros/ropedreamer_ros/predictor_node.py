@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import torch
 from geometry_msgs.msg import Point, PoseArray
 from rclpy.node import Node
 from std_msgs.msg import ColorRGBA, Float64MultiArray
@@ -32,14 +33,17 @@ QOS_DEPTH = 10
 class PredictorNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_predictor")
-        path = self.declare_parameter("checkpoint", "").value
+        path = self.declare_parameter("checkpoint", "").value  # empty: the shipped checkpoint
         self.horizon = self.declare_parameter("horizon", 50).value
         warmup = self.declare_parameter("warmup", 5).value
         self.max_step_m = self.declare_parameter("max_step_m", 0.1).value
         self.link_tolerance = self.declare_parameter("link_tolerance", 0.1).value
         self.frame_id = self.declare_parameter("frame_id", "world").value
+        torch.set_num_threads(self.declare_parameter("threads", 1).value)  # batch-1 inference: 1 is as fast, and leaves the sim a core
         if not path:
-            raise StartupError("no checkpoint given: set the 'checkpoint' parameter to a .pt file from `ropedreamer train`")
+            from ropedreamer_core.pretrained import DEFAULT_CHECKPOINT
+
+            path = str(DEFAULT_CHECKPOINT)  # the shipped one
         try:
             checkpoint = load_checkpoint(path)
         except CheckpointError as error:

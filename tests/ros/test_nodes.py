@@ -176,8 +176,8 @@ def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, 
 
 def test_predictor_without_a_usable_checkpoint_exits_non_zero(start_node, tmp_path):
     (tmp_path / "broken.pt").write_bytes(b"PK\x03\x04 not really a zip")
-    cases = {"": "no checkpoint given", str(tmp_path / "missing.pt"): "does not exist", str(tmp_path / "broken.pt"): "not a readable checkpoint"}
+    cases = {str(tmp_path / "missing.pt"): "does not exist", str(tmp_path / "broken.pt"): "not a readable checkpoint"}
     for path, message in cases.items():
-        node = start_node("predictor", **({"checkpoint": path} if path else {}))
+        node = start_node("predictor", checkpoint=path)
         assert node.process.wait(60) == 1
         assert message in node.log() and "Traceback" not in node.log()

@@ -1,0 +1,180 @@
+"""``ros2 run ropedreamer_ros demo`` (what ``make demo`` runs): the node set end to end.
+
+Starts the installed sim, predictor and recorder on localhost, sends 5 warm-up actions and then
+a plan of 50 random pick-and-place actions (the dataset's protocol: the held segment moves
+50 mm with a uniform heading), waits for the forecast and the executed trajectory, stops the
+nodes, scores the recorded bag (``ropedreamer score-bag``) and writes to ``--out``: the bag,
+``score.json``, ``rmse_per_step.png``, ``forecast_vs_truth.png`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+WARMUP, HORIZON = 5, 50
+
+
+class DemoError(Exception):
+    pass
+
+
+def _node(executable: str, params: dict, out: Path) -> tuple[subprocess.Popen, Path]:
+    path = Path(sys.argv[0]).resolve().parent / executable
+    log = out / f"{executable}.log"
+    args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env), log
+
+
+def _wait_log(process: subprocess.Popen, log: Path, text: str, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while text not in log.read_text():
+        if process.poll() is not None:
+            raise DemoError(f"{log.stem} exited with status {process.returncode}: {log.read_text().strip().splitlines()[-1:]}")
+        if time.monotonic() > deadline:
+            raise DemoError(f"{log.stem} did not log {text!r} within {timeout_s:.0f} s (see {log})")
+        time.sleep(0.1)
+
+
+def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from ropedreamer_core.bags.reader import pair_transitions, read_rope_bag
+    from ropedreamer_core.bags.replay import score_bag
+    from ropedreamer_core.messages.codec import decode_forecast
+    from ropedreamer_core.models.checkpoint import load_checkpoint
+    from ropedreamer_core.plots import plot_forecast_overlay
+
+    config = load_checkpoint(checkpoint).model.config
+    rng = np.random.default_rng(seed)
+    grasp = int(rng.integers(config.n_segments))
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / "bag"
+    if bag.exists():
+        raise DemoError(f"{bag} exists already; remove it or choose another --out")
+    print(f"[1/5] starting sim ({config.n_segments} segments), predictor ({checkpoint}) and recorder on localhost, ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} ...", flush=True)
+    nodes = {
+        "recorder": _node("recorder", {"output_dir": str(bag)}, out),
+        "sim": _node("sim", {"segments": config.n_segments, "link_length_m": config.link_length_m, "grasp_segment": grasp, "state_rate_hz": 2.0}, out),
+        "predictor": _node("predictor", {"checkpoint": checkpoint, "horizon": HORIZON}, out),
+    }
+    rclpy.init()
+    probe = rclpy.create_node("ropedreamer_demo")
+    forecasts, executed = [], []
+    probe.create_subscription(MultiDOFJointTrajectory, "/rope/forecast", lambda b: forecasts.append((time.perf_counter(), decode_forecast(b))), 10, raw=True)
+    probe.create_subscription(Float64MultiArray, "/rope/executed_action", lambda m: executed.append(list(m.data)), 100)
+    probe.create_subscription(PoseArray, "/rope/state", lambda b: None, 10, raw=True)
+    plans = probe.create_publisher(Float64MultiArray, "/rope/action", 10)
+
+    def spin_until(condition, what: str, timeout_s: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > deadline:
+                raise DemoError(f"timed out waiting for {what}")
+            rclpy.spin_once(probe, timeout_sec=0.05)
+
+    def send(n: int) -> tuple[np.ndarray, float]:
+        heading = rng.uniform(0.0, 2.0 * np.pi, n)
+        plan = np.column_stack([np.full(n, grasp), 0.05 * np.cos(heading), 0.05 * np.sin(heading)])
+        sent = time.perf_counter()
+        plans.publish(Float64MultiArray(data=plan.ravel().tolist()))
+        return plan, sent
+
+    start = time.perf_counter()
+    try:
+        _wait_log(*nodes["recorder"], "recording")
+        _wait_log(*nodes["sim"], "waiting for plans")
+        _wait_log(*nodes["predictor"], "first rope state received")
+        spin_until(lambda: probe.count_subscribers("/rope/action") >= 3, "the nodes to subscribe to /rope/action")
+        settle = time.monotonic() + 2.0  # let every node discover every other (the recorder must see all publishers)
+        spin_until(lambda: time.monotonic() > settle, "discovery")
+        print(f"[2/5] {WARMUP} warm-up actions, then a plan of {HORIZON} actions on segment {grasp} ...", flush=True)
+        send(WARMUP)
+        spin_until(lambda: len(executed) >= WARMUP and len(forecasts) >= 1, "the warm-up actions")
+        time.sleep(1.0)  # the predictor has filtered the warm-up states
+        plan, sent = send(HORIZON)
+        spin_until(lambda: len(forecasts) >= 2, "the forecast")
+        latency_ms = 1e3 * (forecasts[1][0] - sent)
+        print(f"      forecast of {HORIZON} steps received {latency_ms:.0f} ms after the plan; executing it ...", flush=True)
+        spin_until(lambda: len(executed) >= WARMUP + HORIZON, "the executed plan", timeout_s=300)
+        time.sleep(1.5)  # last states reach the recorder
+    finally:
+        probe.destroy_node()
+        rclpy.try_shutdown()
+        print("[3/5] stopping the nodes ...", flush=True)
+        statuses = {}
+        for name, (process, log) in nodes.items():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+            try:
+                statuses[name] = process.wait(30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                statuses[name] = "killed"
+    if any(status != 0 for status in statuses.values()):
+        raise DemoError(f"a node did not stop cleanly: {statuses}")
+
+    print("[4/5] scoring the recorded bag ...", flush=True)
+    score = score_bag(bag, out)
+    print("[5/5] figures ...", flush=True)
+    pairs = pair_transitions(read_rope_bag(bag))
+    forecast = forecasts[1][1]
+    for run_states, _, stamps in pairs.runs:
+        if forecast.stamp in stamps:
+            i = stamps.index(forecast.stamp)
+            truth = run_states[i + 1 : i + 1 + HORIZON]
+            break
+    else:
+        raise DemoError("the forecast's start state is not in the recorded trajectory")
+    steps = [s for s in (1, 10, 25, 50) if s <= len(truth)]
+    plot_forecast_overlay(truth, {f"{Path(checkpoint).parent.name} forecast": forecast.positions[: len(truth)]}, steps, out / "forecast_vs_truth.png", title="forecast (from the state before the plan) vs what the sim did")
+    rmse = score["rmse_mm_mean"]
+    summary = {
+        "checkpoint": checkpoint,
+        "bag": str(bag),
+        "forecasts_scored": score["scored"],
+        "plan_actions": HORIZON,
+        "rmse_mm_at_step": {str(s): round(rmse[s - 1], 1) for s in (1, 10, 50) if s <= len(rmse)},
+        "topology_accuracy_at_step": {str(s): score["topology_accuracy"][s - 1] for s in (1, 10, 30, 50) if s <= len(rmse)},
+        "forecast_latency_ms": round(latency_ms, 1),
+        "wall_s": round(time.perf_counter() - start, 1),
+        "figures": [str(out / n) for n in ("rmse_per_step.png", "topology_per_step.png", "forecast_vs_truth.png")],
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps(summary, indent=1))
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", help="RopeDreamer checkpoint for the predictor (default: the shipped one)")
+    parser.add_argument("--out", default="demo_out", help="output directory (default demo_out)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the held segment and the plan")
+    args = parser.parse_args()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(30 + os.getpid() % 60))
+    try:
+        from ropedreamer_core.pretrained import default_checkpoint
+
+        run_demo(args.checkpoint or str(default_checkpoint()), Path(args.out), args.seed)
+    except (DemoError, ValueError, OSError) as error:
+        print(f"demo: error: {error}", file=sys.stderr)
+        raise SystemExit(1) from None
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,81 @@
+"""Window frames: exact round trips, and forecasts that move with the rope (equivariance)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ropedreamer_core.models.forecaster import Forecaster
+from ropedreamer_core.models.frames import actions_to_frame, points_from_frame, points_to_frame, window_frame
+from ropedreamer_core.models.normalization import Normalizer
+from ropedreamer_core.models.registry import model_config
+from ropedreamer_core.models.rssm import RSSM
+
+
+def ropes(batch=3, steps=4, n=10):
+    g = torch.Generator().manual_seed(0)
+    angles = torch.cumsum(0.3 * torch.randn(batch, steps, n - 1, generator=g), dim=-1)
+    links = 0.01 * torch.stack([torch.cos(angles), torch.sin(angles), torch.zeros_like(angles)], dim=-1)
+    start = torch.randn(batch, steps, 1, 3, generator=g) * torch.tensor([0.2, 0.2, 0.0])
+    return torch.cat([start, start + torch.cumsum(links, dim=-2)], dim=-2)
+
+
+def test_canonical_frame_puts_the_first_state_at_the_origin_pointing_along_x():
+    points = ropes()
+    frame = window_frame(points[:, 0], "canonical")
+    inside = points_to_frame(points, frame)
+    assert torch.allclose(inside[:, 0, 0, :2], torch.zeros(3, 2), atol=1e-6)
+    end_to_end = inside[:, 0, -1, :2]
+    assert torch.allclose(end_to_end[:, 1], torch.zeros(3), atol=1e-6) and (end_to_end[:, 0] > 0).all()
+    assert torch.allclose(points_from_frame(inside, frame), points, atol=1e-6)
+    assert torch.equal(points_to_frame(points, window_frame(points[:, 0], "world")), points)
+
+
+def rotate(points_or_actions: torch.Tensor, yaw: float, shift=(0.0, 0.0)) -> torch.Tensor:
+    c, s = math.cos(yaw), math.sin(yaw)
+    x, y = points_or_actions[..., -2], points_or_actions[..., -1]
+    return x * c - y * s + shift[0], x * s + y * c + shift[1]
+
+
+@pytest.mark.parametrize(("frame", "yaw", "shift"), [("canonical", 1.1, (0.3, -0.2)), ("local", 0.0, (0.3, -0.2))])
+def test_forecasts_move_with_the_rope(frame, yaw, shift):
+    torch.manual_seed(0)
+    model = RSSM(model_config("rssm-tiny", n_segments=10, frame=frame))
+    d = model.config.state_dim
+    forecaster = Forecaster(model, Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05)))
+    points = ropes()
+    actions = torch.tensor([[2.0, 0.05, 0.0], [2.0, 0.0, 0.05], [2.0, -0.03, 0.04]]).expand(3, 3, 3)
+    plan = torch.tensor([[2.0, 0.04, 0.03]]).expand(3, 5, 3)
+
+    def moved(p):
+        x, y = rotate(p[..., :2], yaw, shift)
+        return torch.stack([x, y, p[..., 2]], dim=-1)
+
+    def turned(a):
+        x, y = rotate(a[..., 1:], yaw)
+        return torch.stack([a[..., 0], x, y], dim=-1)
+
+    original = forecaster.predict(points, actions, plan)
+    transformed = forecaster.predict(moved(points), turned(actions), turned(plan))
+    assert torch.allclose(transformed, moved(original), atol=2e-5)
+    poses = forecaster.forecast_poses(forecaster.observe(points, actions), plan)
+    assert torch.allclose(poses[0], original, atol=1e-6)
+    # orientations: each point's +x axis runs along its link in the world
+    from ropedreamer_core.kinematics import quat_x_axis
+
+    axis = quat_x_axis(poses[1][..., :-1, :])
+    links = (original[..., 1:, :] - original[..., :-1, :]) / 0.01
+    assert torch.allclose(axis, links, atol=1e-4)
+
+
+def test_actions_rotate_into_the_frame_and_unknown_frames_are_refused():
+    frame = window_frame(ropes()[:, 0], "canonical")
+    actions = torch.tensor([[[4.0, 0.05, 0.0]]]).expand(3, 1, 3)
+    inside = actions_to_frame(actions, frame)
+    assert torch.equal(inside[..., 0], actions[..., 0])
+    assert torch.allclose(torch.linalg.vector_norm(inside[..., 1:], dim=-1), torch.full((3, 1), 0.05))
+    with pytest.raises(ValueError, match="unknown frame 'sideways'"):
+        window_frame(ropes()[:, 0], "sideways")
