@@ -39,12 +39,15 @@ class ObservationHistory:
         self._unpaired: tuple[np.ndarray, object] | None = None  # a changed state whose action has not
         self.steps = 0
         self.restarts = 0
+        self.revision = 0
+        """Changes whenever the window's states or actions change (not on stamp refreshes)."""
 
     def _append(self, positions: np.ndarray, stamp: object, action: np.ndarray) -> None:
         self._actions.append(action)
         self._states.append(positions)
         self._stamps.append(stamp)
         self.steps += 1
+        self.revision += 1
 
     def _restart(self, positions: np.ndarray, stamp: object) -> None:
         self._states.clear()
@@ -53,6 +56,7 @@ class ObservationHistory:
         self._states.append(positions)
         self._stamps.append(stamp)
         self.restarts += 1
+        self.revision += 1
 
     def add_action(self, action: np.ndarray) -> None:
         """An executed action ``[segment, dx_m, dy_m]``."""

@@ -52,7 +52,9 @@ def rope_at(x: float) -> np.ndarray:
 def test_history_pairs_each_executed_action_with_the_state_after_it():
     history = ObservationHistory(3)
     history.add_state(rope_at(0.0), 1.0)
+    revision = history.revision
     history.add_state(rope_at(0.0), 1.5)  # republished rest state: not a new step
+    assert history.revision == revision
     assert history.window().states.shape == (1, 4, 3) and history.window().stamp == 1.5
     for k in range(1, 5):
         history.add_action([1, 0.01 * k, 0.0])

@@ -45,6 +45,16 @@ def test_gradients_reach_every_component_on_the_first_batch(stochastic):
     assert parts["loss"] == pytest.approx(parts["recon"] + parts["pred"] + parts["kl"], rel=1e-5)
 
 
+def test_transition_is_exactly_the_gru_cell_on_z_and_the_encoded_action():
+    model = tiny()
+    states, actions = random_batch()
+    latent = Latent(torch.randn(4, model.config.d_rnn), torch.randn(4, model.config.d_z))
+    with torch.no_grad():
+        ours = model.transition(latent, model.action_gates(actions[:, 0]))
+        cell = model.gru(torch.cat([latent.z, model.encode_action(actions[:, 0])], dim=-1), latent.h)
+    assert torch.allclose(ours, cell, atol=1e-6)
+
+
 def test_batched_rollout_equals_each_plan_alone():
     model = tiny().eval()
     states, actions = random_batch(batch=3)

@@ -80,7 +80,7 @@ def benchmark_model(
         action = _random_actions(1, 1, config.n_segments, device)[:, 0]
 
         def step() -> torch.Tensor:
-            h = model.transition(one, model.encode_action(action))
+            h = model.transition(one, model.action_gates(action))
             return model.decode_pred(h, model.prior(h).mean)
 
         result["step_ms_batch1"] = 1e3 * _median_seconds(step, step_repeats, 20, device)

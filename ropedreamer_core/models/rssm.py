@@ -147,10 +147,27 @@ class RSSM(nn.Module):
             return dist.mean + dist.std * torch.randn_like(dist.std)
         return dist.mean
 
-    def transition(self, latent: Latent, action_features: torch.Tensor) -> torch.Tensor:
-        """Next deterministic state ``h_{t+1} (B, d_rnn)`` from ``latent`` at t and the encoded
-        action ``(B, d_action)`` (:meth:`encode_action`, done for whole sequences at once)."""
-        return self.gru(torch.cat([latent.z, action_features], dim=-1), latent.h)
+    def action_gates(self, actions: torch.Tensor) -> torch.Tensor:
+        """The action's share of the GRU input gates, ``(..., 3)`` -> ``(..., 3 d_rnn)``.
+
+        The GRU input is ``[z, a]``, so its input transform splits into a z part (per step) and
+        an action part; the action part of a whole sequence is computed here in one matmul, which
+        halves the weights read per step of a rollout.
+        """
+        w_action = self.gru.weight_ih[:, self.config.d_z :]
+        return F.linear(self.encode_action(actions), w_action, self.gru.bias_ih)
+
+    def transition(self, latent: Latent, gates: torch.Tensor) -> torch.Tensor:
+        """Next deterministic state ``h_{t+1} (B, d_rnn)`` from ``latent`` at t and the action's
+        input gates ``(B, 3 d_rnn)`` (:meth:`action_gates`): exactly ``nn.GRUCell`` on ``[z, a]``."""
+        gi = gates + F.linear(latent.z, self.gru.weight_ih[:, : self.config.d_z])
+        gh = F.linear(latent.h, self.gru.weight_hh, self.gru.bias_hh)
+        i_r, i_u, i_n = gi.chunk(3, dim=-1)
+        h_r, h_u, h_n = gh.chunk(3, dim=-1)
+        reset = torch.sigmoid(i_r + h_r)
+        update = torch.sigmoid(i_u + h_u)
+        candidate = torch.tanh(i_n + reset * h_n)
+        return candidate + update * (latent.h - candidate)
 
     def prior(self, h: torch.Tensor) -> Gaussian:
         return self._gaussian(self.prior_net(h))
@@ -179,14 +196,14 @@ class RSSM(nn.Module):
         if actions.shape[:2] != (batch, expected):
             raise ValueError(f"{steps} states need {expected} actions, got actions of shape {tuple(actions.shape)}")
         embeddings = self.state_encoder(states)
-        features = self.encode_action(actions)
+        gates = self.action_gates(actions)
         latent = start
         hs, zs, priors, posteriors = [], [], [], []
         for t in range(steps):
             if latent is None:
                 h = self.initial(batch).h
             else:
-                h = self.transition(latent, features[:, t - 1 if start is None else t])
+                h = self.transition(latent, gates[:, t - 1 if start is None else t])
             prior, posterior = self.prior(h), self.posterior(h, embeddings[:, t])
             latent = Latent(h, self._sample(posterior))
             hs.append(h)
@@ -205,10 +222,10 @@ class RSSM(nn.Module):
         """Open-loop rollout of ``actions (B, H, 3)`` from ``start``; returns ``h, z (B, H, ...)``
         for steps t+1..t+H (z = prior mean)."""
         latent = start
-        features = self.encode_action(actions)
+        gates = self.action_gates(actions)
         hs, zs = [], []
         for t in range(actions.shape[1]):
-            h = self.transition(latent, features[:, t])
+            h = self.transition(latent, gates[:, t])
             latent = Latent(h, self.prior(h).mean)
             hs.append(h)
             zs.append(latent.z)

@@ -6,8 +6,8 @@ own processes, on loopback with the current ``ROS_DOMAIN_ID``, then from this pr
 - forecast latency: publishes a rope state and ``--plans`` plans of ``--horizon`` actions, one at
   a time, and measures the time from publishing a plan to receiving its forecast (raw bytes,
   plus decoding them to arrays with the core's CDR decoder): median and 90th percentile;
-- recorder throughput: publishes ``--messages`` PoseArray messages as fast as it can (reliable
-  QoS) and counts how many reached the bag: messages/s and losses.
+- recorder throughput: publishes 70-pose PoseArray messages on ``/rope/state`` at each rate of
+  ``--rates`` for 2 s (reliable QoS), then counts per rate how many reached the bag.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def main() -> None:
     parser.add_argument("--checkpoint", required=True, help="checkpoint for the predictor (e.g. an rssm-s best.pt)")
     parser.add_argument("--plans", type=int, default=100)
     parser.add_argument("--horizon", type=int, default=50)
-    parser.add_argument("--messages", type=int, default=10000)
+    parser.add_argument("--rates", type=int, nargs="+", default=[1000, 2000, 4000], help="recorder test rates [msg/s]")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -54,7 +54,6 @@ def main() -> None:
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-    from ropedreamer_core.bags.writer import ROPE_TOPICS
     from ropedreamer_core.messages.codec import decode_forecast, encode_action_plan, encode_pose_array
     from ropedreamer_core.models.checkpoint import load_checkpoint
 
@@ -93,10 +92,16 @@ def main() -> None:
               f"median {statistics.median(latencies):.1f} ms, p90 {np.percentile(latencies, 90):.1f} ms over {len(latencies)} plans")
 
         data = encode_pose_array(rope)
-        start = time.perf_counter()
-        for _ in range(args.messages):
-            state_pub.publish(data)
-        publish_s = time.perf_counter() - start
+        phases = []
+        for rate in args.rates:
+            time.sleep(1.0)
+            begin, count = time.time_ns(), 0
+            start = time.perf_counter()
+            while count < 2 * rate:
+                if time.perf_counter() - start >= count / rate:
+                    state_pub.publish(data)
+                    count += 1
+            phases.append((rate, count, begin, time.time_ns()))
         time.sleep(2.0)
     finally:
         node.destroy_node()
@@ -108,12 +113,11 @@ def main() -> None:
     from rosbags.highlevel import AnyReader
 
     with AnyReader([work / "bag"]) as reader:
-        recorded = sum(c.msgcount for c in reader.connections if c.topic == "/rope/state")
-    sent_states = args.messages
-    print(f"recorder: {args.messages} PoseArray published in {publish_s:.2f} s ({args.messages / publish_s:.0f} msg/s); "
-          f"{recorded} /rope/state messages in the bag (incl. the warm-up states), topics {len(ROPE_TOPICS)}; bag {work / 'bag'}")
-    if recorded < sent_states:
-        print(f"recorder lost {sent_states - recorded} messages")
+        times = np.array([t for c, t, _ in reader.messages() if c.topic == "/rope/state"])
+    for i, (rate, sent, begin, end) in enumerate(phases):
+        until = phases[i + 1][2] if i + 1 < len(phases) else end + 3_000_000_000  # the 1 s pause before the next rate
+        got = int(((times >= begin) & (times < until)).sum())
+        print(f"recorder at {rate} msg/s: {got} of {sent} PoseArray messages in the bag ({sent - got} lost); bag {work / 'bag'}")
 
 
 if __name__ == "__main__":

@@ -51,6 +51,7 @@ class PredictorNode(Node):
         self.forecaster = checkpoint.forecaster()
         self.n_points = self.forecaster.n_segments
         self.history = ObservationHistory(warmup)
+        self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, "/rope/forecast", QOS_DEPTH)
         self.marker_pub = self.create_publisher(MarkerArray, "/rope/forecast/markers", QOS_DEPTH)
         self.create_subscription(PoseArray, "/rope/state", self.on_state, QOS_DEPTH, raw=True)
@@ -68,6 +69,7 @@ class PredictorNode(Node):
         if not self.history.ready:
             self.get_logger().info("first rope state received: forecasting plans from now on")
         self.history.add_state(positions, state.stamp)
+        self._current_belief()
 
     def on_executed(self, data: bytes) -> None:
         try:
@@ -91,8 +93,7 @@ class PredictorNode(Node):
             self.get_logger().warning("got a plan before any rope state: no forecast")
             return
         window = self.history.window()
-        latent = self.forecaster.observe(window.states[None], window.actions[None])
-        points, frames = self.forecaster.forecast_poses(latent, plan[None])
+        points, frames = self.forecaster.forecast_poses(self._current_belief(), plan[None])
         points = points[0].numpy().astype(np.float64)
         orientations = frames[0].numpy()[..., [1, 2, 3, 0]].astype(np.float64)  # -> ROS (x, y, z, w)
         self.forecast_pub.publish(encode_forecast(points, orientations, window.stamp, self.frame_id))
@@ -100,6 +101,14 @@ class PredictorNode(Node):
         if self.marker_pub.get_subscription_count() > 0:
             self.marker_pub.publish(forecast_markers(points, self.frame_id, window.stamp))
         self.get_logger().debug(f"forecast of {len(plan)} steps published {latency_ms:.1f} ms after the plan arrived")
+
+
+    def _current_belief(self):
+        """The belief of the current window, filtered once per change of the window."""
+        if self._belief is None or self._belief[0] != self.history.revision:
+            window = self.history.window()
+            self._belief = (self.history.revision, self.forecaster.observe(window.states[None], window.actions[None]))
+        return self._belief[1]
 
 
 def forecast_markers(points: np.ndarray, frame_id: str, stamp) -> MarkerArray:

@@ -1,0 +1,49 @@
+"""The sample bag in bags/: recorded by the node set itself; it replays and scores offline."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import mcap.reader
+import numpy as np
+from rosbags.highlevel import AnyReader
+
+from ropedreamer_core.bags.reader import pair_transitions, read_rope_bag
+from ropedreamer_core.cli import main
+from ropedreamer_core.data.dataset import load_dataset
+
+SAMPLE = Path(__file__).resolve().parents[1] / "bags" / "sample_demo"
+
+
+def test_sample_bag_is_small_and_opens_with_rosbags_and_mcap():
+    files = list(SAMPLE.glob("*.mcap"))
+    assert len(files) == 1 and files[0].stat().st_size <= 10 * 2**20
+    with AnyReader([SAMPLE]) as reader:
+        counts = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        assert counts["/rope/executed_action"] == ("std_msgs/msg/Float64MultiArray", 55)
+        assert counts["/rope/action"][1] == 2 and counts["/rope/forecast"][1] == 2
+        forecast = next(reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/rope/forecast")
+        assert len(forecast.points[0].transforms) == 70
+    with open(files[0], "rb") as f:
+        summary = mcap.reader.make_reader(f).get_summary()
+    assert summary.statistics.message_count == sum(n for _, n in counts.values())
+
+
+def test_sample_bag_pairs_into_one_run_of_55_actions():
+    pairs = pair_transitions(read_rope_bag(SAMPLE))
+    assert pairs.dropped == 0 and [len(a) for _, a, _ in pairs.runs] == [55]
+    states, actions, _ = pairs.runs[0]
+    moved = states[1:, int(actions[0, 0]), :2] - states[:-1, int(actions[0, 0]), :2]
+    assert np.abs(moved - actions[:, 1:]).max() < 2e-3  # the held segment followed every action
+
+
+def test_sample_bag_replays_into_a_dataset_and_scores(tmp_path, capsys):
+    assert main(["bag2data", str(SAMPLE), "--out", str(tmp_path / "data"), "--actions-per-trajectory", "11"]) == 0
+    dataset = load_dataset(tmp_path / "data")
+    assert dataset.states.shape == (5, 12, 70, 3) and dataset.n_segments == 70
+    assert main(["score-bag", str(SAMPLE), "--out", str(tmp_path / "score")]) == 0
+    result = json.loads((tmp_path / "score" / "score.json").read_text())
+    assert result["scored"] == 2 and len(result["rmse_mm_mean"]) == 50
+    assert result["scored_per_step"][:5] == [2, 2, 2, 2, 2] and result["scored_per_step"][-1] == 1  # the warm-up plan had 5 steps
+    assert all(r > 0 for r in result["rmse_mm_mean"])
