@@ -41,7 +41,7 @@ bench-sim: $(STAMP)
 	$(VENV)/bin/ropedreamer bench-sim --actions 20
 
 bench-ros: $(ROS_STAMP)
-	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/bench --checkpoint ropedreamer_core/pretrained/rssm_s_ds200.pt
+	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/bench --checkpoint models/rssm_s_ds200.pt
 
 clean:
 	rm -rf demo_out demo_offline .pytest_cache ros2_ws/build ros2_ws/install ros2_ws/log

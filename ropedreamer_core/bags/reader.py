@@ -17,7 +17,7 @@ from mcap.stream_reader import StreamReader
 
 from ropedreamer_core.messages.codec import ForecastData, Stamp, decode_float64_multiarray, decode_forecast, decode_pose_array
 
-STATE, EXECUTED, PLAN, FORECAST = "/rope/state", "/rope/executed_action", "/rope/action", "/rope/forecast"
+STATE, EXECUTED, FORECAST = "/rope/state", "/rope/executed_action", "/rope/forecast"
 NEEDED = (STATE, EXECUTED)
 
 
@@ -30,7 +30,6 @@ class RopeBag:
     """``(log_time_ns, header stamp, positions (L, 3) [m])``"""
     executed: list[tuple[int, np.ndarray]] = dataclasses.field(default_factory=list)
     """``(log_time_ns, action [segment, dx, dy])``"""
-    plans: list[tuple[int, np.ndarray]] = dataclasses.field(default_factory=list)
     forecasts: list[tuple[int, ForecastData]] = dataclasses.field(default_factory=list)
     warnings: list[str] = dataclasses.field(default_factory=list)
     topics: set[str] = dataclasses.field(default_factory=set)
@@ -55,7 +54,7 @@ def read_rope_bag(path: str | os.PathLike) -> RopeBag:
     bag = RopeBag(str(path))
     for file in mcap_files(path):
         _read_file(file, bag)
-    for name in ("states", "executed", "plans", "forecasts"):
+    for name in ("states", "executed", "forecasts"):
         getattr(bag, name).sort(key=lambda item: item[0])
     return bag
 
@@ -86,8 +85,6 @@ def _add_message(bag: RopeBag, topic: str, time_ns: int, data: bytes) -> None:
             bag.states.append((time_ns, state.stamp, state.positions))
         elif topic == EXECUTED:
             bag.executed.append((time_ns, decode_float64_multiarray(data)[1]))
-        elif topic == PLAN:
-            bag.plans.append((time_ns, decode_float64_multiarray(data)[1].reshape(-1, 3)))
         elif topic == FORECAST:
             bag.forecasts.append((time_ns, decode_forecast(data)))
     except ValueError as error:

@@ -33,9 +33,6 @@ class Stamp:
         nanoseconds = int(round(seconds * 1e9))
         return cls(nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000)
 
-    def seconds(self) -> float:
-        return self.sec + 1e-9 * self.nanosec
-
 
 def _write_header(w: CdrWriter, stamp: Stamp, frame_id: str) -> None:
     w.int32(stamp.sec)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import numpy as np
 import torch
 
 from ropedreamer_core import kinematics
@@ -26,7 +25,7 @@ class Belief(NamedTuple):
 
 
 def as_tensor(x, device: torch.device, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    return torch.as_tensor(np.asarray(x) if not torch.is_tensor(x) else x, dtype=dtype, device=device)
+    return torch.as_tensor(x, dtype=dtype, device=device)
 
 
 class Forecaster:
@@ -57,8 +56,7 @@ class Forecaster:
         segment = actions[..., :1]
         if bool(((segment < 0) | (segment >= self.n_segments) | (segment != segment.round())).any()):
             raise ValueError(f"segment indices must be integers in [0, {self.n_segments - 1}]")
-        actions = actions_to_frame(actions, frame)
-        return torch.cat([segment, self.normalizer.normalize_displacement(actions[..., 1:])], dim=-1)
+        return self.normalizer.normalize_actions(actions_to_frame(actions, frame))
 
     # -------------------------------------------------------------- forecasts
     @torch.no_grad()

@@ -39,6 +39,10 @@ class Normalizer:
     def normalize_displacement(self, displacement: torch.Tensor) -> torch.Tensor:
         return displacement / self.action_std
 
+    def normalize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Actions ``(..., 3)`` ``[segment, dx_m, dy_m]`` -> segment kept, displacement scaled."""
+        return torch.cat([actions[..., :1], self.normalize_displacement(actions[..., 1:])], dim=-1)
+
     def to(self, device: torch.device | str) -> "Normalizer":
         return Normalizer(**{f.name: getattr(self, f.name).to(device) for f in dataclasses.fields(self)})
 

@@ -110,8 +110,7 @@ def model_inputs(split: Split, rows: np.ndarray, window: int, normalizer: Normal
     """Windows ``rows`` of ``split`` as the model sees them: normalised state vectors
     ``(n, window, D)`` and actions ``(n, window - 1, 3)``, in the window ``frame``."""
     states, actions = framed_windows(split, rows, window, frame)
-    displacement = normalizer.normalize_displacement(actions[..., 1:])
-    return normalizer.normalize_state(states), torch.cat([actions[..., :1], displacement], dim=-1)
+    return normalizer.normalize_state(states), normalizer.normalize_actions(actions)
 
 
 def positions_error(normalizer: Normalizer, link_length_m: float) -> ErrorFn:

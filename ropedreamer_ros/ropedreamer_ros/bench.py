@@ -17,26 +17,20 @@ import os
 import signal
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-
-def _start(executable: str, params: dict, log: Path) -> subprocess.Popen:
-    path = Path(sys.argv[0]).resolve().parent / executable
-    args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
-    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+from ropedreamer_ros.processes import start_installed_node, wait_for_log
 
 
 def _wait_for(log: Path, text: str, process: subprocess.Popen, timeout_s: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while text not in log.read_text():
-        if process.poll() is not None or time.monotonic() > deadline:
-            raise SystemExit(f"bench: node did not start:\n{log.read_text()}")
-        time.sleep(0.1)
+    try:
+        wait_for_log(process, log, text, timeout_s)
+    except RuntimeError as error:
+        raise SystemExit(f"bench: node did not start: {error}") from None
 
 
 def main() -> None:
@@ -59,8 +53,8 @@ def main() -> None:
 
     config = load_checkpoint(args.checkpoint).model.config
     work = Path(tempfile.mkdtemp(prefix="ropedreamer_bench_"))
-    predictor = _start("predictor", {"checkpoint": args.checkpoint, "horizon": args.horizon}, work / "predictor.log")
-    recorder = _start("recorder", {"output_dir": str(work / "bag")}, work / "recorder.log")
+    predictor = start_installed_node("predictor", {"checkpoint": args.checkpoint, "horizon": args.horizon}, work / "predictor.log")
+    recorder = start_installed_node("recorder", {"output_dir": str(work / "bag")}, work / "recorder.log")
     rclpy.init()
     node = rclpy.create_node("ropedreamer_bench")
     try:

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ropedreamer_ros.processes import start_installed_node, wait_for_log
+
 WARMUP, HORIZON = 5, 50
 
 
@@ -28,21 +30,15 @@ class DemoError(Exception):
 
 
 def _node(executable: str, params: dict, out: Path) -> tuple[subprocess.Popen, Path]:
-    path = Path(sys.argv[0]).resolve().parent / executable
     log = out / f"{executable}.log"
-    args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env), log
+    return start_installed_node(executable, params, log), log
 
 
 def _wait_log(process: subprocess.Popen, log: Path, text: str, timeout_s: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while text not in log.read_text():
-        if process.poll() is not None:
-            raise DemoError(f"{log.stem} exited with status {process.returncode}: {log.read_text().strip().splitlines()[-1:]}")
-        if time.monotonic() > deadline:
-            raise DemoError(f"{log.stem} did not log {text!r} within {timeout_s:.0f} s (see {log})")
-        time.sleep(0.1)
+    try:
+        wait_for_log(process, log, text, timeout_s)
+    except RuntimeError as error:
+        raise DemoError(str(error)) from None
 
 
 def run_demo(checkpoint: str, out: Path, seed: int) -> dict:

@@ -1,10 +1,12 @@
-"""The shipped pretrained checkpoint (model card: MODEL_CARD.md beside it)."""
+"""The shipped pretrained checkpoint: ``models/rssm_s_ds200.pt`` at the repository root (model
+card: ``models/MODEL_CARD.md``). Found relative to this source tree, i.e. in the editable
+install the Makefile makes."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "rssm_s_ds200.pt"
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "models" / "rssm_s_ds200.pt"
 """What ``ropedreamer evaluate`` and the ROS predictor use when no checkpoint is given."""
 
 
