@@ -116,22 +116,29 @@ def _cmd_bench_sim(args: argparse.Namespace) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
-    from ropedreamer_core.training.trainer import TrainConfig, train
+    from ropedreamer_core.training.trainer import PRESETS, TrainConfig, train
 
-    config = TrainConfig(
-        model=args.model,
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        window=args.window,
-        patience=args.patience,
-        seed=args.seed,
-        max_batches_per_epoch=args.max_batches,
-        loss_space=args.loss_space,
-        pred_horizon=args.pred_horizon,
-        frame=args.frame,
-        max_minutes=args.max_minutes,
-    )
+    chosen = {
+        "model": args.model,
+        "epochs": args.epochs,
+        "batch_size": args.batch_size,
+        "lr": args.lr,
+        "lr_schedule": args.lr_schedule,
+        "warmup_steps": args.warmup_steps,
+        "window": args.window,
+        "patience": args.patience,
+        "seed": args.seed,
+        "max_batches_per_epoch": args.max_batches,
+        "loss_space": args.loss_space,
+        "pred_horizon": args.pred_horizon,
+        "frame": args.frame,
+        "mirror": args.mirror,
+        "train_trajectories": args.train_trajectories,
+        "init": args.init,
+        "precision": args.precision,
+        "max_minutes": args.max_minutes,
+    }
+    config = TrainConfig(**{**PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None}})
     bar = progress_bar("train", "batch")
     record = train(args.data, args.out, config, device=args.device, progress=bar)
     bar.close()
@@ -281,17 +288,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, help="dataset directory (from generate)")
     p.add_argument("--model", default="rssm-s", choices=MODEL_NAMES, metavar="MODEL", help=f"one of {', '.join(MODEL_NAMES)} (default rssm-s)")
     p.add_argument("--out", required=True, help="run directory: best.pt, last.pt, metrics.csv")
-    p.add_argument("--epochs", type=_positive_int, default=200, help="at most this many epochs (default 200)")
-    p.add_argument("--batch-size", type=_positive_int, default=32, help="windows per batch (default 32)")
-    p.add_argument("--lr", type=_positive_float, default=1e-4, help="Adam learning rate (default 1e-4)")
-    p.add_argument("--window", type=_positive_int, default=24, help="states per training window (default 24)")
-    p.add_argument("--pred-horizon", type=_positive_int, default=8, help="open-loop steps of the pred loss (default 8)")
-    p.add_argument("--loss-space", choices=("state", "positions"), default="positions", help="errors of rope points after forward kinematics (positions, default) or of the state vector (state)")
-    p.add_argument("--frame", choices=("canonical", "local", "world"), default="canonical", help="windows relative to their first state: translated and rotated (canonical, default), translated (local), or as recorded (world)")
-    p.add_argument("--patience", type=_positive_int, default=10, help="early stopping after this many epochs without gain (default 10)")
-    p.add_argument("--max-batches", type=int, default=0, help="cap batches per epoch (default 0: no cap)")
-    p.add_argument("--max-minutes", type=float, default=0.0, help="wall-clock budget of the run in minutes (default 0: none)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", choices=("paper", "fit"), default="paper", help="training recipe: paper (default: the paper's settings) or fit (lr 3e-4 with warm-up and cosine decay, batch 64, mirror augmentation, bf16); the flags below override it")
+    p.add_argument("--epochs", type=_positive_int, help="at most this many epochs (default 200)")
+    p.add_argument("--batch-size", type=_positive_int, help="windows per batch (paper 32)")
+    p.add_argument("--lr", type=_positive_float, help="Adam learning rate (paper 1e-4)")
+    p.add_argument("--lr-schedule", choices=("constant", "cosine"), help="constant (paper) or cosine: warm-up, then decay to lr/10")
+    p.add_argument("--warmup-steps", type=int, help="batches of linear warm-up of the cosine schedule")
+    p.add_argument("--window", type=_positive_int, help="states per training window (default 24)")
+    p.add_argument("--pred-horizon", type=_positive_int, help="open-loop steps of the pred loss (default 8)")
+    p.add_argument("--loss-space", choices=("state", "positions"), help="errors of rope points after forward kinematics (positions, the models' default) or of the state vector (state)")
+    p.add_argument("--frame", choices=("canonical", "local", "world"), help="windows relative to their first state: translated and rotated (canonical, the models' default), translated (local), or as recorded (world)")
+    p.add_argument("--mirror", action=argparse.BooleanOptionalAction, default=None, help="mirror augmentation y -> -y of half the windows (preset fit: on)")
+    p.add_argument("--train-trajectories", type=int, help="train on the first N trajectories of the training split (learning curves; default all)")
+    p.add_argument("--init", help="start from this checkpoint (same model) instead of from scratch: fine-tuning, e.g. on bag2data output")
+    p.add_argument("--precision", choices=("fp32", "bf16"), help="fp32 (paper) or bf16 autocast of the training forward pass (preset fit)")
+    p.add_argument("--patience", type=_positive_int, help="early stopping after this many epochs without gain (default 10)")
+    p.add_argument("--max-batches", type=int, help="cap batches per epoch (default 0: no cap)")
+    p.add_argument("--max-minutes", type=float, help="wall-clock budget of the run in minutes (default 0: none)")
+    p.add_argument("--seed", type=int)
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
     p.set_defaults(func=_cmd_train)
 

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from ropedreamer_core.models.forecaster import Forecaster
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.frames import actions_to_frame, points_from_frame, points_to_frame, window_frame
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
@@ -45,7 +46,7 @@ def test_forecasts_move_with_the_rope(frame, yaw, shift):
     torch.manual_seed(0)
     model = RSSM(model_config("rssm-tiny", n_segments=10, frame=frame))
     d = model.config.state_dim
-    forecaster = Forecaster(model, Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05)))
+    forecaster = Forecaster(model, ModelIO(model.config, Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))))
     points = ropes()
     actions = torch.tensor([[2.0, 0.05, 0.0], [2.0, 0.0, 0.05], [2.0, -0.03, 0.04]]).expand(3, 3, 3)
     plan = torch.tensor([[2.0, 0.04, 0.03]]).expand(3, 5, 3)
@@ -79,3 +80,17 @@ def test_actions_rotate_into_the_frame_and_unknown_frames_are_refused():
     assert torch.allclose(torch.linalg.vector_norm(inside[..., 1:], dim=-1), torch.full((3, 1), 0.05))
     with pytest.raises(ValueError, match="unknown frame 'sideways'"):
         window_frame(ropes()[:, 0], "sideways")
+
+
+def test_mirror_reflects_only_the_chosen_windows_and_twice_is_the_identity():
+    from ropedreamer_core.models.frames import mirror_y
+
+    g = torch.Generator().manual_seed(0)
+    points, actions = torch.randn(3, 4, 10, 3, generator=g), torch.randn(3, 3, 3, generator=g)
+    which = torch.tensor([True, False, True])
+    p, a = mirror_y(points, actions, which)
+    assert torch.equal(p[1], points[1]) and torch.equal(a[1], actions[1])
+    assert torch.equal(p[0, ..., 1], -points[0, ..., 1]) and torch.equal(p[0, ..., ::2], points[0, ..., ::2])
+    assert torch.equal(a[2, :, 2], -actions[2, :, 2]) and torch.equal(a[2, :, :2], actions[2, :, :2])
+    p2, a2 = mirror_y(p, a, which)
+    assert torch.equal(p2, points) and torch.equal(a2, actions)

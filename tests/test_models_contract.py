@@ -8,12 +8,13 @@ import pytest
 import torch
 
 from ropedreamer_core.models.checkpoint import load_checkpoint, save_checkpoint
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import MODEL_NAMES, build_model, model_config, paper_parameters, parameter_count
 from ropedreamer_core.models.representation import to_vectors
 
 SEGMENTS = 10
-TINY = ["rssm-tiny", "rssm-det-tiny", "ganet-tiny", "ganet-quat-tiny", "ganet-abs-tiny", "inbilstm-tiny"]
+TINY = ["rssm-tiny", "rssm-det-tiny", "rssm-res-tiny", "ganet-tiny", "ganet-quat-tiny", "ganet-abs-tiny", "inbilstm-tiny"]
 
 
 def actions(batch: int, steps: int, generator: torch.Generator) -> torch.Tensor:
@@ -96,7 +97,7 @@ def test_checkpoint_round_trip_gives_the_same_forecasts(name, tmp_path):
     model = tiny(name).eval()
     d = model.config.state_dim
     normalizer = Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))
-    save_checkpoint(tmp_path / "m.pt", name, model, normalizer, {"manifest_hash": "0" * 16}, {"epoch": 0})
+    save_checkpoint(tmp_path / "m.pt", name, model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0})
     loaded = load_checkpoint(tmp_path / "m.pt")
     assert type(loaded.model) is type(model) and loaded.model.config == model.config
     g = torch.Generator().manual_seed(4)
@@ -107,21 +108,21 @@ def test_checkpoint_round_trip_gives_the_same_forecasts(name, tmp_path):
     assert torch.equal(expected, got)
 
 
-@pytest.mark.parametrize("name", ["rssm-tiny", "ganet-quat-tiny", "ganet-tiny", "inbilstm-tiny"])
-def test_forecaster_returns_world_points_and_only_the_chain_keeps_link_lengths(name, long_dataset_dir):
+@pytest.mark.parametrize("name", ["rssm-tiny", "rssm-res-tiny", "ganet-quat-tiny", "ganet-tiny", "inbilstm-tiny"])
+def test_forecaster_returns_world_points_and_only_chain_and_residual_keep_link_lengths(name, long_dataset_dir):
     from ropedreamer_core.data.dataset import load_dataset
     from ropedreamer_core.models.forecaster import Forecaster
-    from ropedreamer_core.training.trainer import Split, fit_normalizer
+    from ropedreamer_core.training.trainer import Split
 
     model = tiny(name, frame="canonical")
     dataset = load_dataset(long_dataset_dir)
-    normalizer = fit_normalizer(Split.of(dataset, "train"), 24, model.config)
-    forecaster = Forecaster(model, normalizer)
+    split = Split.of(dataset, "train")
+    forecaster = Forecaster(model, ModelIO.fit(model.config, split.points, split.actions, 24))
     states, acts = dataset.subset("test")
     points = forecaster.predict(states[:, :5], acts[:, :4], acts[:, 4:9]).numpy()
     assert points.shape == (1, 5, SEGMENTS, 3)
     links = np.linalg.norm(np.diff(points, axis=-2), axis=-1) / dataset.link_length_m
-    if model.config.representation == "chain":
+    if model.config.representation == "chain" or name.startswith("rssm-res"):
         np.testing.assert_allclose(links, 1.0, atol=1e-4)
     else:
         assert np.abs(links - 1.0).max() > 1e-3  # nothing holds an untrained points model to the links

@@ -11,10 +11,11 @@ from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
 from ropedreamer_core.evaluation.report import topology_matches
 from ropedreamer_core.models.checkpoint import save_checkpoint
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM
-from ropedreamer_core.training.trainer import Split, fit_normalizer
+from ropedreamer_core.training.trainer import Split
 
 
 def write_checkpoint(path, data_dir, n_segments=10):
@@ -22,11 +23,12 @@ def write_checkpoint(path, data_dir, n_segments=10):
     torch.manual_seed(0)
     model = RSSM(model_config("rssm-tiny", n_segments=n_segments)).eval()
     if n_segments == 10:
-        normalizer = fit_normalizer(Split.of(load_dataset(data_dir), "train"), window=24, config=model.config)
+        split = Split.of(load_dataset(data_dir), "train")
+        normalizer = ModelIO.fit(model.config, split.points, split.actions, window=24).normalizer
     else:
         d = model.config.state_dim
         normalizer = Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))
-    save_checkpoint(path, "rssm-tiny", model, normalizer, {"manifest_hash": "0" * 16}, {"epoch": 0})
+    save_checkpoint(path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0})
 
 
 def test_topology_matches_compare_gauss_codes_state_by_state():

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from ropedreamer_core.models.forecaster import Forecaster
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import PAPER_PARAMETERS, model_config, parameter_count
 from ropedreamer_core.models.rssm import RSSM, Gaussian, Latent
@@ -124,7 +125,8 @@ def make_forecaster() -> Forecaster:
     normalizer = Normalizer(
         state_mean=torch.zeros(states.shape[-1]), state_std=torch.ones(states.shape[-1]), action_std=torch.full((2,), 0.05)
     )
-    return Forecaster(tiny(), normalizer)
+    model = tiny()
+    return Forecaster(model, ModelIO(model.config, normalizer))
 
 
 def test_forecast_gives_ropes_of_exact_link_length_and_checks_inputs():

@@ -130,3 +130,17 @@ def test_bad_scene_configs_are_refused():
         RopeSceneConfig(link_length_m=0.0)
     with pytest.raises(ValueError, match="speed_m_s"):
         MotionConfig(speed_m_s=-1.0)
+
+
+def test_the_scene_is_mirror_symmetric_as_the_mirror_augmentation_assumes():
+    """y -> -y of the actions gives the y -> -y of the states: exactly on a short rope; on the
+    paper's rope within the solver's own error after one action (bench-sim: 1.3 mm mean, 2.5 max)."""
+    from ropedreamer_core.sim.protocol import TrajectoryPlan
+
+    for n_segments, actions, tolerance_m in ((10, 6, 1e-9), (70, 1, 2.5e-3)):
+        sim = RopeSimulator(RopeSceneConfig(n_segments=n_segments))
+        plan = sample_trajectory_plan(np.random.default_rng(5), n_segments, actions)
+        original = run_trajectory(sim, plan).states
+        mirrored = run_trajectory(sim, TrajectoryPlan(plan.grasp_segment, plan.actions * [1, 1, -1])).states
+        assert np.abs(original[..., 1]).max() > 0.02  # the rope did leave the x axis
+        assert np.linalg.norm(original - mirrored * [1, -1, 1], axis=-1).max() < tolerance_m

@@ -49,6 +49,21 @@ def open_loop_forecasts(
     return np.concatenate(predicted), np.concatenate(truth)
 
 
+def reconstructions(
+    forecaster: Forecaster, states: np.ndarray, actions: np.ndarray, starts: np.ndarray, warmup: int = WARMUP, batch: int = 256
+) -> tuple[np.ndarray, np.ndarray]:
+    """The posterior's reconstruction of the last warm-up state and that state, ``(R, L, 3)`` [m]
+    each, for the rollouts ``starts`` (models with a reconstruction decoder: the RSSMs)."""
+    rebuilt, observed_last = [], []
+    for i in range(0, len(starts), batch):
+        rows = starts[i : i + batch]
+        t, k = rows[:, :1], rows[:, 1:2]
+        observed = k + np.arange(warmup)
+        rebuilt.append(forecaster.reconstruct(states[t, observed], actions[t, observed[:, :-1]])[:, -1].cpu().numpy())
+        observed_last.append(states[t[:, 0], observed[:, -1]])
+    return np.concatenate(rebuilt), np.concatenate(observed_last)
+
+
 def rmse_mm(predicted: np.ndarray | torch.Tensor, truth: np.ndarray) -> np.ndarray:
     """Root mean square point error over the rope [mm]: ``(..., L, 3)`` pairs -> ``(...)``."""
     error = np.asarray(predicted, dtype=np.float64) - np.asarray(truth, dtype=np.float64)

@@ -22,13 +22,23 @@ import numpy as np
 import torch
 
 from ropedreamer_core.data.dataset import load_dataset
-from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, link_error_mm, open_loop_forecasts, rmse_mm, rollout_starts
+from ropedreamer_core.evaluation.open_loop import (
+    HORIZON,
+    WARMUP,
+    link_error_mm,
+    open_loop_forecasts,
+    reconstructions,
+    rmse_mm,
+    rollout_starts,
+)
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.registry import FAMILIES, family_of, parameter_count
 from ropedreamer_core.topology import gauss_code
 
 TABLE_STEPS = (1, 10, 30, 50)
+CROSSING_STEPS = (10, 50)
+"""Steps of the table's topology accuracy on the forecasts whose true state has a crossing."""
 NO_CHANGE = "no change (last observed state)"
 ROLLOUT_STRIDE = 23
 """Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
@@ -40,6 +50,13 @@ def topology_matches(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
     flat_t = truth.reshape(-1, *truth.shape[-2:])
     same = np.fromiter((gauss_code(p) == gauss_code(t) for p, t in zip(flat_p, flat_t)), dtype=bool, count=len(flat_p))
     return same.reshape(predicted.shape[:2])
+
+
+def accuracy_on_crossing_states(matches: np.ndarray, crossing: np.ndarray) -> list[float | None]:
+    """Per step, the share of ``matches (R, H)`` among the rollouts whose true state has a
+    crossing (``crossing (R, H)``); None at steps without any."""
+    hits, counts = (matches & crossing).sum(0), crossing.sum(0)
+    return [round(float(h / c), 4) if c else None for h, c in zip(hits, counts)]
 
 
 def step_latency_ms(forecaster: Forecaster, states: np.ndarray, actions: np.ndarray, repeats: int = 200) -> float:
@@ -84,6 +101,8 @@ def evaluate(
         "models": {},
     }
     curves, forecasts, families, truth = {}, {}, {}, None
+    true_future = states[starts[:, :1], starts[:, 1:2] + WARMUP + np.arange(HORIZON)]  # (R, H, L, 3)
+    crossing = np.array([[gauss_code(s) != () for s in rollout] for rollout in true_future])  # (R, H)
     for i, path in enumerate(checkpoints):
         checkpoint = load_checkpoint(path)
         checkpoint.check_rope(dataset.n_segments, dataset.link_length_m)
@@ -103,10 +122,15 @@ def evaluate(
             "rmse_mm_mean": rmse.mean(0).round(3).tolist(),
             "rmse_mm_std": rmse.std(0).round(3).tolist(),
             "topology_accuracy": topology.mean(0).round(4).tolist(),
+            "topology_accuracy_crossing_states": accuracy_on_crossing_states(topology, crossing),
             "link_error_mm_mean": link_error_mm(predicted, dataset.link_length_m).mean(0).round(3).tolist(),
             "step_latency_ms_batch1": round(step_latency_ms(forecaster, states, actions), 3),
             "threads": torch.get_num_threads(),
         }
+        if hasattr(checkpoint.model, "decode_recon"):
+            rebuilt, observed = reconstructions(forecaster, states, actions, starts)
+            recon = rmse_mm(rebuilt, observed)
+            report["models"][label]["recon_mm_mean"], report["models"][label]["recon_mm_std"] = round(float(recon.mean()), 3), round(float(recon.std()), 3)
         if progress:
             progress(i + 1, len(checkpoints))
     # reference: the rope does not move (the last warm-up state, repeated)
@@ -118,14 +142,15 @@ def evaluate(
             "rmse_mm_mean": still_rmse.mean(0).round(3).tolist(),
             "rmse_mm_std": still_rmse.std(0).round(3).tolist(),
             "topology_accuracy": topology_matches(still, truth).mean(0).round(4).tolist(),
+            "topology_accuracy_crossing_states": accuracy_on_crossing_states(topology_matches(still, truth), crossing),
         }
     }
-    true_topology = np.array([[gauss_code(s) != () for s in rollout] for rollout in truth])
+    true_topology = crossing
     report["true_states_with_crossings"] = round(float(true_topology.mean()), 4)
     title = f"{split} split of {data_dir}: {len(starts)} rollouts, {WARMUP} warm-up steps"
     plot_rmse_per_step(curves, out / "rmse_per_step.png", title=title)
-    ours = [k for k, f in families.items() if f == "rssm"]
-    for family in sorted(set(families.values()) - {"rssm"}) if ours else ():
+    ours = [k for k, f in families.items() if f.startswith("rssm")]
+    for family in sorted({f for f in families.values() if not f.startswith("rssm")}) if ours else ():
         theirs = [k for k, f in families.items() if f == family]
         subset = {k: curves[k] for k in ours + theirs + [NO_CHANGE]}
         plot_rmse_per_step(subset, out / f"rmse_vs_{family}.png", title=title)
@@ -146,18 +171,22 @@ def evaluate(
 def markdown_table(report: dict) -> str:
     """The report as a Markdown table: RMSE mean +- std and topology accuracy at TABLE_STEPS."""
     head = " | ".join(f"RMSE t={s} [mm]" for s in TABLE_STEPS) + " | " + " | ".join(f"topology t={s}" for s in TABLE_STEPS)
+    head += " | " + " | ".join(f"topology on crossings t={s}" for s in CROSSING_STEPS)
     lines = [
         f"{report['rollouts']} rollouts ({report['split']} split of {report['data']}), {report['warmup']} warm-up steps; "
         f"{100 * report['true_states_with_crossings']:.0f}% of the true forecast states have crossings.",
         "",
-        f"| model | {head} | link error t={TABLE_STEPS[-1]} [mm] | step latency [ms] |",
-        "|---|" + "---|" * (2 * len(TABLE_STEPS) + 2),
+        f"| model | {head} | posterior recon t=0 [mm] | link error t={TABLE_STEPS[-1]} [mm] | step latency [ms] |",
+        "|---|" + "---|" * (2 * len(TABLE_STEPS) + len(CROSSING_STEPS) + 3),
     ]
     rows = list(report["models"].items()) + list(report.get("reference", {}).items())
     for name, m in rows:
         rmse = " | ".join(f"{m['rmse_mm_mean'][s - 1]:.1f} ± {m['rmse_mm_std'][s - 1]:.1f}" for s in TABLE_STEPS)
         topo = " | ".join(f"{100 * m['topology_accuracy'][s - 1]:.0f}%" for s in TABLE_STEPS)
+        on_crossings = m.get("topology_accuracy_crossing_states", [None] * HORIZON)
+        topo += " | " + " | ".join("-" if on_crossings[s - 1] is None else f"{100 * on_crossings[s - 1]:.0f}%" for s in CROSSING_STEPS)
+        recon = f"{m['recon_mm_mean']:.1f}" if "recon_mm_mean" in m else "-"
         latency = f"{m['step_latency_ms_batch1']:.2f}" if "step_latency_ms_batch1" in m else "-"
         links = f"{m['link_error_mm_mean'][TABLE_STEPS[-1] - 1]:.2f}" if "link_error_mm_mean" in m else "-"
-        lines.append(f"| {name} | {rmse} | {topo} | {links} | {latency} |")
+        lines.append(f"| {name} | {rmse} | {topo} | {recon} | {links} | {latency} |")
     return "\n".join(lines) + "\n"

@@ -8,6 +8,7 @@ from typing import Callable
 import torch
 
 from ropedreamer_core.models.frames import FRAMES
+from ropedreamer_core.models.normalization import NORMALIZATIONS
 from ropedreamer_core.models.representation import REPRESENTATIONS, vector_size
 
 
@@ -19,16 +20,20 @@ class ModelConfig:
     link_length_m: float = 0.01
     representation: str = "chain"
     """``chain`` or ``points`` (:mod:`ropedreamer_core.models.representation`)."""
-    loss_space: str = "state"
-    """``state``: errors of the normalised model vector; ``positions``: errors of the rope points
-    (after forward kinematics for a chain), in link lengths."""
+    loss_space: str = "positions"
+    """``positions``: errors of the rope points (after forward kinematics for a chain), in link
+    lengths; ``state``: errors of the normalised model vector."""
     pred_horizon: int = 8
     """Open-loop steps of the prediction loss."""
     pred_stride: int = 4
     """A prediction rollout starts every ``pred_stride`` states of a training window."""
-    frame: str = "world"
+    frame: str = "canonical"
     """The frame windows are fed in: world, local or canonical (:mod:`ropedreamer_core.models.frames`);
-    the forecaster maps forecasts back. ``ropedreamer train`` picks canonical by default."""
+    :class:`ropedreamer_core.models.io.ModelIO` maps forecasts back."""
+    normalization: str = "standard"
+    """``standard`` or ``isotropic`` (:mod:`ropedreamer_core.models.normalization`)."""
+    length_scale_m: float = 0.05
+    """The one length scale [m] of ``isotropic`` normalisation (unused by ``standard``)."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -39,6 +44,10 @@ class ModelConfig:
             raise ValueError(f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
         if self.representation not in REPRESENTATIONS:
             raise ValueError(f"representation must be one of {', '.join(REPRESENTATIONS)}, got {self.representation!r}")
+        if self.normalization not in NORMALIZATIONS:
+            raise ValueError(f"normalization must be one of {', '.join(NORMALIZATIONS)}, got {self.normalization!r}")
+        if not self.length_scale_m > 0:
+            raise ValueError(f"length_scale_m must be positive, got {self.length_scale_m}")
         if self.loss_space not in ("state", "positions"):
             raise ValueError(f"loss_space must be 'state' or 'positions', got {self.loss_space!r}")
 

@@ -2,7 +2,8 @@
 
 Keys: ``format`` ("ropedreamer-checkpoint"), ``format_version``, ``kind`` (model family: "rssm",
 "ganet" or "inbilstm"), ``name`` (e.g. "rssm-s"), ``config`` (the model config dataclass as a dict), ``state_dict``,
-``normalizer`` (tensors of :class:`Normalizer`), ``data`` (manifest hash and path of the training
+``normalizer`` (tensors of the :class:`Normalizer` of its :class:`ModelIO`; config + normaliser
+rebuild the ModelIO), ``data`` (manifest hash and path of the training
 data), ``training`` (epoch, metrics history, train config; ``optimizer`` state in ``last.pt``
 files) and ``versions``.
 """
@@ -17,6 +18,7 @@ import torch
 
 from ropedreamer_core import __version__
 from ropedreamer_core.models.forecaster import Forecaster
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import FAMILIES, family_of
 
@@ -34,13 +36,13 @@ class Checkpoint:
 
     name: str
     model: torch.nn.Module
-    normalizer: Normalizer
+    io: ModelIO
     data: dict
     training: dict
     path: str
 
     def forecaster(self) -> Forecaster:
-        return Forecaster(self.model, self.normalizer)
+        return Forecaster(self.model, self.io)
 
     def check_rope(self, n_segments: int, link_length_m: float) -> None:
         """Raise :class:`CheckpointError` unless the model was trained for this rope."""
@@ -56,7 +58,7 @@ def save_checkpoint(
     path: str | os.PathLike,
     name: str,
     model: torch.nn.Module,
-    normalizer: Normalizer,
+    io: ModelIO,
     data: dict,
     training: dict,
 ) -> None:
@@ -68,7 +70,7 @@ def save_checkpoint(
         "name": name,
         "config": dataclasses.asdict(model.config),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "normalizer": normalizer.state_dict(),
+        "normalizer": io.normalizer.state_dict(),
         "data": data,
         "training": training,
         "versions": {"ropedreamer": __version__, "torch": str(torch.__version__)},
@@ -123,7 +125,7 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu")
     return Checkpoint(
         name=payload["name"],
         model=model.to(device).eval(),
-        normalizer=normalizer,
+        io=ModelIO(config, normalizer).to(device),
         data=payload["data"],
         training=payload["training"],
         path=str(path),

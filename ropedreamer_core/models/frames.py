@@ -66,3 +66,13 @@ def points_from_frame(points: torch.Tensor, frame: WindowFrame) -> torch.Tensor:
 def actions_to_frame(actions: torch.Tensor, frame: WindowFrame) -> torch.Tensor:
     """Actions ``(B, T, 3)`` ``[segment, dx, dy]`` with the displacement rotated into the frame."""
     return torch.cat([actions[..., :1], _rotate_xy(actions[..., 1:], -frame.yaw)], dim=-1)
+
+
+def mirror_y(points: torch.Tensor, actions: torch.Tensor, which: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reflect windows y -> -y where ``which (B,)`` is true: ``points (B, ..., L, 3)`` [m] and
+    ``actions (B, T, 3)`` ``[segment, dx, dy]`` (dy negated). The table scene is symmetric under
+    this reflection, so a mirrored window is another valid trajectory (crossings change sign)."""
+    sign = torch.where(which, -1.0, 1.0).to(points.dtype)
+    points = torch.cat([points[..., :1], points[..., 1:2] * sign.reshape((-1,) + (1,) * (points.ndim - 1)), points[..., 2:]], dim=-1)
+    actions = torch.cat([actions[..., :2], actions[..., 2:] * sign.reshape((-1,) + (1,) * (actions.ndim - 1))], dim=-1)
+    return points, actions

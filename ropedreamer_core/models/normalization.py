@@ -1,4 +1,14 @@
-"""Feature standardisation of state vectors and action displacements, stored in checkpoints."""
+"""Feature scaling of state vectors and action displacements, stored in checkpoints.
+
+Two kinds (``ModelConfig.normalization``):
+
+- ``standard``: every state feature standardised with its training mean and std; displacements
+  scaled by their RMS (the paper's models);
+- ``isotropic``: every length divided by one scale ``length_scale_m`` and nothing centred, for
+  state vectors of rope points and for displacements alike. A model then sees the rope and the
+  action in the same units, so "the held point moves by (dx, dy)" holds exactly in normalised
+  coordinates (:class:`ropedreamer_core.models.residual_rssm.ResidualRSSM` relies on it).
+"""
 
 from __future__ import annotations
 
@@ -9,11 +19,13 @@ import torch
 STD_FLOOR = 1e-2
 """Smallest standard deviation used; keeps near-constant features (w of straight links) sane."""
 
+NORMALIZATIONS = ("standard", "isotropic")
+
 
 @dataclasses.dataclass
 class Normalizer:
-    """``state_mean/std (D,)`` for state vectors ``[p0, q...]`` and ``action_std (2,)`` [m] for
-    ``(dx, dy)`` (displacements are scaled, not centred, so that zero stays zero)."""
+    """``state_mean/std (D,)`` for state vectors and ``action_std (2,)`` [m] for ``(dx, dy)``
+    (displacements are scaled, not centred, so that zero stays zero)."""
 
     state_mean: torch.Tensor
     state_std: torch.Tensor
@@ -21,13 +33,22 @@ class Normalizer:
 
     @classmethod
     def fit(cls, states: torch.Tensor, actions: torch.Tensor) -> "Normalizer":
-        """From training state vectors ``(..., D)`` and actions ``(..., 3)``."""
+        """``standard`` statistics of training state vectors ``(..., D)`` and actions ``(..., 3)``."""
         flat = states.reshape(-1, states.shape[-1]).double()
         displacement = actions.reshape(-1, 3)[:, 1:].double()
         return cls(
             state_mean=flat.mean(0).float(),
             state_std=flat.std(0).clamp_min(STD_FLOOR).float(),
             action_std=displacement.pow(2).mean(0).sqrt().clamp_min(1e-6).float(),
+        )
+
+    @classmethod
+    def isotropic(cls, state_dim: int, length_scale_m: float) -> "Normalizer":
+        """Every length divided by ``length_scale_m`` [m], nothing centred."""
+        return cls(
+            state_mean=torch.zeros(state_dim),
+            state_std=torch.full((state_dim,), float(length_scale_m)),
+            action_std=torch.full((2,), float(length_scale_m)),
         )
 
     def normalize_state(self, state: torch.Tensor) -> torch.Tensor:

@@ -2,6 +2,8 @@
 parameter counts.
 
 - ``rssm-<size>``: RopeDreamer (table I); ``rssm-det-<size>``: its deterministic-state ablation;
+  ``rssm-res-<size>``: RopeDreamer-Res, beyond the paper (each forecast step a change of the
+  previous rope, links and grasp exact; :mod:`ropedreamer_core.models.residual_rssm`);
 - ``ganet-<size>``: GA-Net (table II); ``ganet-quat-<size>``: GA-Net on the quaternionic chain;
   ``ganet-abs-<size>``: GA-Net predicting next positions instead of their change;
 - ``inbilstm-<size>``: IN-BiLSTM (table II).
@@ -18,10 +20,12 @@ from torch import nn
 from ropedreamer_core.models.base import ModelConfig
 from ropedreamer_core.models.ganet import GANet, GANetConfig
 from ropedreamer_core.models.inbilstm import INBiLSTM, INBiLSTMConfig
+from ropedreamer_core.models.residual_rssm import ResidualRSSM, ResidualRSSMConfig
 from ropedreamer_core.models.rssm import RSSM, RSSMConfig
 
 FAMILIES: dict[str, tuple[type[ModelConfig], type[nn.Module]]] = {
     "rssm": (RSSMConfig, RSSM),
+    "rssm-res": (ResidualRSSMConfig, ResidualRSSM),
     "ganet": (GANetConfig, GANet),
     "inbilstm": (INBiLSTMConfig, INBiLSTM),
 }
@@ -53,6 +57,7 @@ _PRESETS: dict[str, tuple[type[ModelConfig], dict]] = {}
 for _size, _sizes in _RSSM_SIZES.items():
     _PRESETS[f"rssm-{_size}"] = (RSSMConfig, _sizes)
     _PRESETS[f"rssm-det-{_size}"] = (RSSMConfig, {**_sizes, "stochastic": False})
+    _PRESETS[f"rssm-res-{_size}"] = (ResidualRSSMConfig, _sizes)
 for _size, _sizes in _GANET_SIZES.items():
     _PRESETS[f"ganet-{_size}"] = (GANetConfig, _sizes)
 for _size in ("xs", "tiny"):

@@ -205,6 +205,11 @@ class RSSM(nn.Module):
         imagined = self.imagine(start, actions)
         return self.decode_pred(imagined.h, imagined.z)
 
+    def beliefs_at(self, filtered: Filtered, states: torch.Tensor, steps: list[int]) -> Latent:
+        """The filtered beliefs at ``steps`` of every window, flattened to ``(B * len(steps), ...)``
+        (the starts of the prediction rollouts in :meth:`loss`)."""
+        return Latent(filtered.h[:, steps].flatten(0, 1), filtered.z[:, steps].flatten(0, 1))
+
     def kl(self, posterior: Gaussian, prior: Gaussian) -> torch.Tensor:
         """KL(q || p) summed over latent dims, ``(...)`` (squared mean gap when deterministic)."""
         if not self.config.stochastic:
@@ -228,7 +233,7 @@ class RSSM(nn.Module):
         filtered = self.observe(states, actions)
         recon = error(self.decode_recon(filtered.h, filtered.z), states).mean()
         starts = list(range(0, window - c.pred_horizon, c.pred_stride))
-        start = Latent(filtered.h[:, starts].flatten(0, 1), filtered.z[:, starts].flatten(0, 1))
+        start = self.beliefs_at(filtered, states, starts)
         plan = torch.stack([actions[:, t : t + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)
         target = torch.stack([states[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)
         pred = error(self.rollout(start, plan), target).mean()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import logging
+import math
 import os
 import time
 from pathlib import Path
@@ -23,12 +24,10 @@ import torch
 
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
-from ropedreamer_core.models.base import ErrorFn, ModelConfig, state_error
-from ropedreamer_core.models.checkpoint import read_checkpoint_dict, save_checkpoint
-from ropedreamer_core.models.frames import actions_to_frame, points_to_frame, window_frame
-from ropedreamer_core.models.normalization import Normalizer
+from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint, read_checkpoint_dict, save_checkpoint
+from ropedreamer_core.models.frames import mirror_y
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import build_model, model_config
-from ropedreamer_core.models.representation import to_points, to_vectors
 from ropedreamer_core.training.windows import epoch_windows, fixed_windows, gather
 
 log = logging.getLogger(__name__)
@@ -40,12 +39,20 @@ _STOPPING = ("epochs", "patience", "max_minutes")
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    """What ``ropedreamer train`` does; saved in every checkpoint of the run."""
+    """What ``ropedreamer train`` does; saved in every checkpoint of the run.
+
+    The defaults are the paper's settings (Adam, lr 1e-4, batch 32, 200 epochs, early stopping
+    after 10); :data:`PRESETS` names other recipes.
+    """
 
     model: str = "rssm-s"
     epochs: int = 200
     batch_size: int = 32
     lr: float = 1e-4
+    lr_schedule: str = "constant"
+    """``constant``, or ``cosine``: linear warm-up over ``warmup_steps`` batches, then a cosine
+    decay to ``lr / 10`` at the last batch of ``epochs``."""
+    warmup_steps: int = 0
     window: int = 24
     """States per training window (the pred loss rolls out ``pred_horizon`` steps inside it)."""
     patience: int = 10
@@ -53,10 +60,21 @@ class TrainConfig:
     max_batches_per_epoch: int = 0
     """Cap on batches per epoch (0: all windows of the training split)."""
     grad_clip: float = 100.0
-    loss_space: str = "positions"
+    loss_space: str | None = None
+    """Override of the model config's ``loss_space`` (None: the model's default)."""
     pred_horizon: int = 8
-    frame: str = "canonical"
-    """world, local or canonical (:mod:`ropedreamer_core.models.frames`)."""
+    frame: str | None = None
+    """Override of the model config's frame (None: the model's default, canonical)."""
+    mirror: bool = False
+    """Mirror augmentation: each window is reflected y -> -y (points and dy) with probability
+    1/2. The table scene is symmetric under the reflection (tested against the simulator)."""
+    train_trajectories: int = 0
+    """Train on the first this many trajectories of the training split (0: all; learning curves)."""
+    init: str = ""
+    """Start from this checkpoint's weights and normalisation (fine-tuning) instead of from scratch."""
+    precision: str = "fp32"
+    """``fp32``, or ``bf16``: the training forward pass under bfloat16 autocast (about 1.7x the
+    windows per second on AMX CPUs; weights, optimizer and validation stay fp32)."""
     max_minutes: float = 0.0
     """Wall-clock budget [min] of training + validation (0: none): no epoch starts that would,
     at the last epoch's duration, end after it."""
@@ -65,12 +83,37 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "window", "patience"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("warmup_steps", "train_trajectories", "max_batches_per_epoch"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be 0 or positive, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}")
         if self.max_minutes < 0:
             raise ValueError(f"max_minutes must be 0 (no budget) or positive, got {self.max_minutes}")
         if self.window < self.pred_horizon + 1:
             raise ValueError(f"window ({self.window}) must be at least pred_horizon + 1 ({self.pred_horizon + 1})")
+
+    def learning_rate(self, step: int, total_steps: int) -> float:
+        """The learning rate of batch ``step`` (0-based) of ``total_steps``."""
+        if self.lr_schedule == "constant":
+            return self.lr
+        if step < self.warmup_steps:
+            return self.lr * (step + 1) / self.warmup_steps
+        progress = min(1.0, (step - self.warmup_steps) / max(1, total_steps - self.warmup_steps))
+        return self.lr * (0.1 + 0.45 * (1.0 + math.cos(math.pi * progress)))
+
+
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    "fit": dict(lr=3e-4, lr_schedule="cosine", warmup_steps=200, batch_size=64, mirror=True, precision="bf16"),
+}
+"""Named training recipes (``ropedreamer train --preset``): ``paper`` is the paper's settings
+(the TrainConfig defaults); ``fit`` is what trained the shipped RopeDreamer-Res (higher peak lr
+with warm-up and cosine decay, batch 64, mirror augmentation, bf16 autocast)."""
 
 
 @dataclasses.dataclass
@@ -96,39 +139,15 @@ def choose_device(device: str = "auto") -> torch.device:
     return torch.device(device)
 
 
-def framed_windows(split: Split, rows: np.ndarray, window: int, config: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """Windows ``rows`` of ``split`` in their frame (``config.frame``): raw state vectors of the
-    model's representation ``(n, window, D)`` and actions ``(n, window - 1, 3)`` with world
-    displacements rotated into the frame."""
+def window_inputs(io: ModelIO, split: Split, rows: np.ndarray, window: int, mirrored: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Windows ``rows`` of ``split`` as the model sees them (:meth:`ModelIO.encode`): normalised
+    state vectors ``(n, window, D)`` and actions ``(n, window - 1, 3)``; windows where
+    ``mirrored (n,)`` is true are reflected y -> -y first."""
     points, actions = gather(split.points, split.actions, rows, window)
-    where = window_frame(points[:, 0], config.frame)
-    return to_vectors(points_to_frame(points, where), config.representation), actions_to_frame(actions, where)
-
-
-def fit_normalizer(split: Split, window: int, config: ModelConfig) -> Normalizer:
-    """Normalisation statistics of the training windows (fixed windows from state 0)."""
-    rows = fixed_windows(split.points.shape[0], split.points.shape[1], window)
-    states, actions = framed_windows(split, rows, window, config)
-    return Normalizer.fit(states, actions)
-
-
-def model_inputs(split: Split, rows: np.ndarray, window: int, normalizer: Normalizer, config: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """Windows ``rows`` of ``split`` as the model sees them: normalised state vectors
-    ``(n, window, D)`` and actions ``(n, window - 1, 3)``, in the window frame."""
-    states, actions = framed_windows(split, rows, window, config)
-    return normalizer.normalize_state(states), normalizer.normalize_actions(actions)
-
-
-def positions_error(normalizer: Normalizer, config: ModelConfig) -> ErrorFn:
-    """Error on rope points (after forward kinematics for a chain): ``0.5 * sum |dp / link|^2``."""
-    link = config.link_length_m
-
-    def error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        p = to_points(normalizer.denormalize_state(prediction), config.representation, link)
-        q = to_points(normalizer.denormalize_state(target), config.representation, link)
-        return 0.5 * ((p - q) / link).square().sum((-1, -2))
-
-    return error
+    if mirrored is not None and mirrored.any():
+        points, actions = mirror_y(points, actions, torch.from_numpy(mirrored).to(points.device))
+    states, moves, _ = io.encode(points, actions)
+    return states, moves
 
 
 def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
@@ -137,16 +156,14 @@ def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
 
 
 @torch.no_grad()
-def validation_loss(
-    model: torch.nn.Module, split: Split, window: int, batch_size: int, normalizer: Normalizer, error: ErrorFn
-) -> dict[str, float]:
+def validation_loss(model: torch.nn.Module, io: ModelIO, split: Split, window: int, batch_size: int) -> dict[str, float]:
     """Mean loss parts over the fixed validation windows (eval mode: no sampling)."""
     model.eval()
     rows = fixed_windows(split.points.shape[0], split.points.shape[1], window)
     totals: dict[str, float] = {}
+    error = io.error()
     for batch in _batches(rows, batch_size, 0):
-        inputs = model_inputs(split, batch, window, normalizer, model.config)
-        _, parts = model.loss(*inputs, error=error)
+        _, parts = model.loss(*window_inputs(io, split, batch, window), error=error)
         for key, value in parts.items():
             totals[key] = totals.get(key, 0.0) + value * len(batch)
     return {key: value / len(rows) for key, value in totals.items()}
@@ -197,23 +214,24 @@ def train(
         raise ValueError(f"window of {config.window} states is longer than the trajectories ({n_states} states)")
     if dataset.split("val").size == 0 or dataset.split("train").size == 0:
         raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
-    model_cfg = model_config(
-        config.model,
-        dataset.n_segments,
-        dataset.link_length_m,
-        loss_space=config.loss_space,
-        pred_horizon=config.pred_horizon,
-        frame=config.frame,
-    )
+    overrides = {k: v for k, v in (("loss_space", config.loss_space), ("frame", config.frame)) if v is not None}
+    model_cfg = model_config(config.model, dataset.n_segments, dataset.link_length_m, pred_horizon=config.pred_horizon, **overrides)
     if config.window < model_cfg.min_window:
         raise ValueError(f"{config.model} needs windows of at least {model_cfg.min_window} states for pred_horizon {config.pred_horizon}")
     train_split, val_split = Split.of(dataset, "train"), Split.of(dataset, "val")
-    normalizer = fit_normalizer(train_split, config.window, model_cfg)
-    train_split, val_split, normalizer = train_split.to(dev), val_split.to(dev), normalizer.to(dev)
+    if config.train_trajectories:
+        if config.train_trajectories > train_split.points.shape[0]:
+            raise ValueError(f"{data_dir} has {train_split.points.shape[0]} training trajectories, fewer than {config.train_trajectories}")
+        train_split = Split(train_split.points[: config.train_trajectories], train_split.actions[: config.train_trajectories])
     torch.manual_seed(config.seed)
-    model = build_model(model_cfg).to(dev)
+    model = build_model(model_cfg)
+    if config.init:
+        io = _initialise_from(config.init, config.model, model)
+    else:
+        io = ModelIO.fit(model_cfg, train_split.points, train_split.actions, config.window)
+    train_split, val_split, io, model = train_split.to(dev), val_split.to(dev), io.to(dev), model.to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    error = positions_error(normalizer, model_cfg) if config.loss_space == "positions" else state_error
+    error = io.error()
     data_record = {"manifest_hash": manifest_hash(dataset.manifest), "path": str(data_dir), "n_trajectories": int(dataset.states.shape[0])}
     state = {"epoch": 0, "history": [], "best_val": float("inf"), "bad_epochs": 0, "finished": ""}
 
@@ -232,11 +250,15 @@ def train(
         rng = np.random.default_rng([config.seed, epoch])
         torch.manual_seed(int(rng.integers(2**62)))
         rows = epoch_windows(n_train, n_states, config.window, rng)
+        mirrored = rng.random(len(rows)) < 0.5 if config.mirror else None
         model.train()
         start, sums, count = time.perf_counter(), {}, 0
-        for batch in _batches(rows, config.batch_size, config.max_batches_per_epoch):
-            inputs = model_inputs(train_split, batch, config.window, normalizer, model_cfg)
-            loss, parts = model.loss(*inputs, error=error)
+        for i, batch in enumerate(_batches(rows, config.batch_size, config.max_batches_per_epoch)):
+            flips = mirrored[i * config.batch_size : i * config.batch_size + len(batch)] if mirrored is not None else None
+            for group in optimizer.param_groups:
+                group["lr"] = config.learning_rate(done, total)
+            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=config.precision == "bf16"):
+                loss, parts = model.loss(*window_inputs(io, train_split, batch, config.window, flips), error=error)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
@@ -248,7 +270,7 @@ def train(
             if progress:
                 progress(done, total, {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", "val": f"{state['best_val']:.3g}"})
         seconds = time.perf_counter() - start
-        val = validation_loss(model, val_split, config.window, config.batch_size, normalizer, error)
+        val = validation_loss(model, io, val_split, config.window, config.batch_size)
         row = {"epoch": epoch + 1, **{f"train_{k}": v / count for k, v in sums.items()}, **{f"val_{k}": v for k, v in val.items()}}
         row.update(seconds=seconds, windows_per_s=count / seconds, epoch_seconds=time.perf_counter() - start)
         state["history"].append(row)
@@ -267,8 +289,8 @@ def train(
             state["finished"] = f"time budget of {config.max_minutes:g} min spent after epoch {epoch + 1}"
         training = _record(config, state)
         if improved:
-            save_checkpoint(out / BEST, config.model, model, normalizer, data_record, training)
-        save_checkpoint(out / LAST, config.model, model, normalizer, data_record, {**training, "optimizer": optimizer.state_dict()})
+            save_checkpoint(out / BEST, config.model, model, io, data_record, training)
+        save_checkpoint(out / LAST, config.model, model, io, data_record, {**training, "optimizer": optimizer.state_dict()})
         log.info("epoch %d: train %.4g val %.4g (%.1f s)", epoch + 1, row["train_loss"], val["loss"], seconds)
         if state["finished"]:
             break
@@ -285,6 +307,23 @@ def _budget_spent(history: list[dict], max_minutes: float) -> bool:
         return False
     spent = sum(row.get("epoch_seconds", row["seconds"]) for row in history)
     return spent + history[-1].get("epoch_seconds", history[-1]["seconds"]) > 60 * max_minutes
+
+
+def _initialise_from(path: str, name: str, model: torch.nn.Module) -> ModelIO:
+    """Load the weights of checkpoint ``path`` into ``model`` (fine-tuning); returns its ModelIO.
+    Raises ``ValueError`` unless the checkpoint holds the same model for the same rope."""
+    try:
+        source = load_checkpoint(path)
+    except CheckpointError as error:
+        raise ValueError(f"--init: {error}") from None
+    if source.name != name:
+        raise ValueError(f"--init {path} holds {source.name}, not {name}")
+    if source.model.config != model.config:
+        ours, theirs = dataclasses.asdict(model.config), dataclasses.asdict(source.model.config)
+        differ = ", ".join(f"{k} {theirs[k]!r} vs {ours[k]!r}" for k in ours if ours[k] != theirs[k])
+        raise ValueError(f"--init {path} was trained with another model config ({differ})")
+    model.load_state_dict(source.model.state_dict())
+    return source.io
 
 
 def _record(config: TrainConfig, state: dict) -> dict:

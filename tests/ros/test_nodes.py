@@ -13,6 +13,7 @@ import torch
 
 from ropedreamer_core.messages.codec import decode_forecast, decode_pose_array, encode_pose_array
 from ropedreamer_core.models.checkpoint import save_checkpoint
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM
@@ -42,7 +43,7 @@ def checkpoint(tmp_path) -> Path:
     state_mean[3::4] = 1.0  # identity link rotations
     normalizer = Normalizer(state_mean, torch.full((d,), 0.05), torch.full((2,), 0.05))
     path = tmp_path / "tiny10.pt"
-    save_checkpoint(path, "rssm-tiny", model, normalizer, {"manifest_hash": "0" * 16}, {"epoch": 0})
+    save_checkpoint(path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0})
     return path
 
 
