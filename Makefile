@@ -41,7 +41,7 @@ bench-sim: $(STAMP)
 	$(VENV)/bin/ropedreamer bench-sim --actions 20
 
 bench-ros: $(ROS_STAMP)
-	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/bench --checkpoint models/rssm_s_ds200.pt
+	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/bench
 
 # RopeDreamer S, its deterministic ablation, GA-Net S and IN-BiLSTM S: one dataset, 15 min each (under 2 h on 2 cores)
 benchmark: $(STAMP)

@@ -131,6 +131,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         "max_batches_per_epoch": args.max_batches,
         "loss_space": args.loss_space,
         "pred_horizon": args.pred_horizon,
+        "direction_loss_weight": args.direction_loss_weight,
         "frame": args.frame,
         "mirror": args.mirror,
         "train_trajectories": args.train_trajectories,
@@ -208,7 +209,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
 def _cmd_benchmark(args: argparse.Namespace) -> None:
     import dataclasses
 
-    from ropedreamer_core.evaluation.benchmark import SCALES, run_benchmark
+    from ropedreamer_core.pipelines.benchmark import SCALES, run_benchmark
 
     overrides = {k: v for k, v in (("trajectories", args.trajectories), ("epochs", args.epochs), ("minutes", args.minutes)) if v is not None}
     if args.models:
@@ -248,7 +249,7 @@ def _cmd_score_bag(args: argparse.Namespace) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> None:
-    from ropedreamer_core.demo import run_demo
+    from ropedreamer_core.pipelines.offline_demo import run_demo
 
     run_demo(Path(args.out), trajectories=args.trajectories, workers=args.workers)
 
@@ -297,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=_positive_int, help="states per training window (default 24)")
     p.add_argument("--pred-horizon", type=_positive_int, help="open-loop steps of the pred loss (default 8)")
     p.add_argument("--loss-space", choices=("state", "positions"), help="errors of rope points after forward kinematics (positions, the models' default) or of the state vector (state)")
+    p.add_argument("--direction-loss-weight", type=float, help="weight of the link-direction term beside the positions loss (the model's default otherwise)")
     p.add_argument("--frame", choices=("canonical", "local", "world"), help="windows relative to their first state: translated and rotated (canonical, the models' default), translated (local), or as recorded (world)")
     p.add_argument("--mirror", action=argparse.BooleanOptionalAction, default=None, help="mirror augmentation y -> -y of half the windows (preset fit: on)")
     p.add_argument("--train-trajectories", type=int, help="train on the first N trajectories of the training split (learning curves; default all)")
@@ -354,8 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="directory for score.json and figures")
     p.set_defaults(func=_cmd_score_bag)
 
-    p = sub.add_parser("demo", help="the main job on embedded defaults (what `make demo` runs)")
-    p.add_argument("--out", default="demo_out", help="output directory (default demo_out)")
+    p = sub.add_parser("demo", help="the offline demo: simulate a few trajectories, train a tiny model, evaluate it (what `make demo-offline` runs)")
+    p.add_argument("--out", default="demo_offline", help="output directory (default demo_offline)")
     p.add_argument("--trajectories", type=_positive_int, default=10, help="trajectories to simulate (default 10, at least 3)")
     p.add_argument("--workers", type=_positive_int, default=2)
     p.set_defaults(func=_cmd_demo)

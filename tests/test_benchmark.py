@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from ropedreamer_core.cli import main
-from ropedreamer_core.evaluation.benchmark import SCALES
+from ropedreamer_core.pipelines.benchmark import SCALES
 
 
 def test_benchmark_trains_and_reports_every_model(long_dataset_dir, tmp_path, capsys):

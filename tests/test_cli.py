@@ -59,3 +59,39 @@ def test_generate_then_dataset_info(tmp_path):
     stats = json.loads(stats_file.read_text())
     assert stats["states"] == 2 * 3  # steps 1..3 of both trajectories
     assert sum(stats["count_histogram"].values()) == 6
+
+
+def test_the_shipped_checkpoint_is_found_from_the_source_tree_the_environment_and_a_wheel_install(tmp_path, monkeypatch):
+    """One lookup: $ROPEDREAMER_MODELS first, then the source tree, then <prefix>/share/ropedreamer/models,
+    which is where the wheel's data files put it (checked in the built wheel)."""
+    import shutil
+    import zipfile
+
+    from ropedreamer_core import pretrained
+
+    in_tree = pretrained.default_checkpoint()
+    assert in_tree.parent.name == "models" and in_tree.name == pretrained.SHIPPED_CHECKPOINT
+    elsewhere = tmp_path / "mine"
+    elsewhere.mkdir()
+    (elsewhere / pretrained.SHIPPED_CHECKPOINT).write_bytes(b"x")
+    monkeypatch.setenv(pretrained.MODELS_ENV, str(elsewhere))
+    assert pretrained.default_checkpoint() == elsewhere / pretrained.SHIPPED_CHECKPOINT
+    # a regular install: no source tree beside the package, the file under the environment's prefix
+    monkeypatch.delenv(pretrained.MODELS_ENV)
+    monkeypatch.setattr(pretrained, "__file__", str(tmp_path / "site" / "ropedreamer_core" / "pretrained.py"))
+    monkeypatch.setattr(sys, "prefix", str(tmp_path / "env"))
+    with pytest.raises(FileNotFoundError, match="ROPEDREAMER_MODELS"):
+        pretrained.default_checkpoint()
+    share = tmp_path / "env" / "share" / "ropedreamer" / "models"
+    share.mkdir(parents=True)
+    (share / pretrained.SHIPPED_CHECKPOINT).write_bytes(b"x")
+    assert pretrained.default_checkpoint() == share / pretrained.SHIPPED_CHECKPOINT
+    # and the wheel does carry it to that place (built from a copy: the build leaves files behind)
+    root, source = in_tree.parents[1], tmp_path / "source"
+    source.mkdir()
+    for part in ("pyproject.toml", "README.md", "ropedreamer_core", "models"):
+        (shutil.copytree if (root / part).is_dir() else shutil.copy)(root / part, source / part)
+    command = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path / "wheel"), str(source)]
+    subprocess.run(command, check=True, capture_output=True)
+    names = zipfile.ZipFile(next((tmp_path / "wheel").glob("*.whl"))).namelist()
+    assert any(n.endswith(f".data/data/share/ropedreamer/models/{pretrained.SHIPPED_CHECKPOINT}") for n in names)

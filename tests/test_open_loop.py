@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from ropedreamer_core.evaluation.open_loop import link_error_mm, open_loop_forecasts, rmse_mm, rollout_starts
+from ropedreamer_core.evaluation.metrics import link_error_mm, rmse_mm
+from ropedreamer_core.evaluation.open_loop import open_loop_forecasts, rollout_starts
 
 
 class IndexEcho:

@@ -9,7 +9,7 @@ import torch
 
 from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
-from ropedreamer_core.evaluation.report import topology_matches
+from ropedreamer_core.evaluation.metrics import topology_matches
 from ropedreamer_core.models.checkpoint import save_checkpoint
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer

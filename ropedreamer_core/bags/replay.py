@@ -11,8 +11,7 @@ import numpy as np
 
 from ropedreamer_core.bags.reader import RopeBag, Transitions, pair_transitions, read_rope_bag
 from ropedreamer_core.data import manifest as manifest_io
-from ropedreamer_core.evaluation.open_loop import rmse_mm
-from ropedreamer_core.evaluation.report import topology_matches
+from ropedreamer_core.evaluation.metrics import rmse_mm, topology_matches
 
 
 def link_length_of(states: np.ndarray) -> float:

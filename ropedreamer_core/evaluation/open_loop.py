@@ -9,7 +9,6 @@ k = 0 and, with ``stride``, at later offsets.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from ropedreamer_core.models.forecaster import Forecaster
 
@@ -62,16 +61,3 @@ def reconstructions(
         rebuilt.append(forecaster.reconstruct(states[t, observed], actions[t, observed[:, :-1]])[:, -1].cpu().numpy())
         observed_last.append(states[t[:, 0], observed[:, -1]])
     return np.concatenate(rebuilt), np.concatenate(observed_last)
-
-
-def rmse_mm(predicted: np.ndarray | torch.Tensor, truth: np.ndarray) -> np.ndarray:
-    """Root mean square point error over the rope [mm]: ``(..., L, 3)`` pairs -> ``(...)``."""
-    error = np.asarray(predicted, dtype=np.float64) - np.asarray(truth, dtype=np.float64)
-    return 1e3 * np.sqrt(np.square(error).sum(-1).mean(-1))
-
-
-def link_error_mm(predicted: np.ndarray | torch.Tensor, link_length_m: float) -> np.ndarray:
-    """Mean absolute deviation of the forecast links from their true length [mm]:
-    ``(..., L, 3)`` -> ``(...)``. Zero for the kinematic chain; the points models can stretch."""
-    links = np.linalg.norm(np.diff(np.asarray(predicted, dtype=np.float64), axis=-2), axis=-1)
-    return 1e3 * np.abs(links - link_length_m).mean(-1)

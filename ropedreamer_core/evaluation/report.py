@@ -22,19 +22,11 @@ import numpy as np
 import torch
 
 from ropedreamer_core.data.dataset import load_dataset
-from ropedreamer_core.evaluation.open_loop import (
-    HORIZON,
-    WARMUP,
-    link_error_mm,
-    open_loop_forecasts,
-    reconstructions,
-    rmse_mm,
-    rollout_starts,
-)
+from ropedreamer_core.evaluation.metrics import accuracy_on_crossing_states, has_crossing, link_error_mm, rmse_mm, topology_matches
+from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, open_loop_forecasts, reconstructions, rollout_starts
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.registry import FAMILIES, family_of, parameter_count
-from ropedreamer_core.topology import gauss_code
 
 TABLE_STEPS = (1, 10, 30, 50)
 CROSSING_STEPS = (10, 50)
@@ -42,21 +34,6 @@ CROSSING_STEPS = (10, 50)
 NO_CHANGE = "no change (last observed state)"
 ROLLOUT_STRIDE = 23
 """Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
-
-
-def topology_matches(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """``(R, H)`` booleans: the Gauss codes of forecast and true rope are equal."""
-    flat_p = predicted.reshape(-1, *predicted.shape[-2:])
-    flat_t = truth.reshape(-1, *truth.shape[-2:])
-    same = np.fromiter((gauss_code(p) == gauss_code(t) for p, t in zip(flat_p, flat_t)), dtype=bool, count=len(flat_p))
-    return same.reshape(predicted.shape[:2])
-
-
-def accuracy_on_crossing_states(matches: np.ndarray, crossing: np.ndarray) -> list[float | None]:
-    """Per step, the share of ``matches (R, H)`` among the rollouts whose true state has a
-    crossing (``crossing (R, H)``); None at steps without any."""
-    hits, counts = (matches & crossing).sum(0), crossing.sum(0)
-    return [round(float(h / c), 4) if c else None for h, c in zip(hits, counts)]
 
 
 def step_latency_ms(forecaster: Forecaster, states: np.ndarray, actions: np.ndarray, repeats: int = 200) -> float:
@@ -102,7 +79,7 @@ def evaluate(
     }
     curves, forecasts, families, truth = {}, {}, {}, None
     true_future = states[starts[:, :1], starts[:, 1:2] + WARMUP + np.arange(HORIZON)]  # (R, H, L, 3)
-    crossing = np.array([[gauss_code(s) != () for s in rollout] for rollout in true_future])  # (R, H)
+    crossing = has_crossing(true_future)  # (R, H)
     for i, path in enumerate(checkpoints):
         checkpoint = load_checkpoint(path)
         checkpoint.check_rope(dataset.n_segments, dataset.link_length_m)

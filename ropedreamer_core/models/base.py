@@ -23,6 +23,9 @@ class ModelConfig:
     loss_space: str = "positions"
     """``positions``: errors of the rope points (after forward kinematics for a chain), in link
     lengths; ``state``: errors of the normalised model vector."""
+    direction_loss_weight: float = 0.0
+    """With ``positions``: add this weight times ``0.5 * sum |d^ - d|^2`` over the unit link
+    directions, which penalises kinks that cost little position error (0: positions only)."""
     pred_horizon: int = 8
     """Open-loop steps of the prediction loss."""
     pred_stride: int = 4
@@ -46,6 +49,8 @@ class ModelConfig:
             raise ValueError(f"representation must be one of {', '.join(REPRESENTATIONS)}, got {self.representation!r}")
         if self.normalization not in NORMALIZATIONS:
             raise ValueError(f"normalization must be one of {', '.join(NORMALIZATIONS)}, got {self.normalization!r}")
+        if self.direction_loss_weight < 0:
+            raise ValueError(f"direction_loss_weight must be 0 or positive, got {self.direction_loss_weight}")
         if not self.length_scale_m > 0:
             raise ValueError(f"length_scale_m must be positive, got {self.length_scale_m}")
         if self.loss_space not in ("state", "positions"):

@@ -13,6 +13,7 @@ actions ``(B, W-1, 3)`` in the window frame of each window's first state.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
 from ropedreamer_core import kinematics
 from ropedreamer_core.models.base import ErrorFn, ModelConfig, state_error
@@ -121,14 +122,19 @@ class ModelIO:
     # ------------------------------------------------------------------ loss
     def error(self) -> ErrorFn:
         """The training error of ``config.loss_space``: ``positions`` is ``0.5 * sum |dp / link|^2``
-        over the rope points (after forward kinematics for a chain), ``state`` the state-vector
-        error :func:`~ropedreamer_core.models.base.state_error`."""
+        over the rope points (after forward kinematics for a chain), plus the weighted link
+        direction term of ``direction_loss_weight``; ``state`` the state-vector error
+        :func:`~ropedreamer_core.models.base.state_error`."""
         if self.config.loss_space == "state":
             return state_error
-        link = self.config.link_length_m
+        link, weight = self.config.link_length_m, self.config.direction_loss_weight
 
         def positions_error(prediction: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-            gap = self.frame_points(prediction.float()) - self.frame_points(target.float())
-            return 0.5 * (gap / link).square().sum((-1, -2))
+            predicted, true = self.frame_points(prediction.float()), self.frame_points(target.float())
+            error = 0.5 * ((predicted - true) / link).square().sum((-1, -2))
+            if weight:
+                directions = lambda p: F.normalize(p.diff(dim=-2), dim=-1)  # noqa: E731
+                error = error + weight * 0.5 * (directions(predicted) - directions(true)).square().sum((-1, -2))
+            return error
 
         return positions_error

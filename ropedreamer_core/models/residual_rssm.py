@@ -39,11 +39,16 @@ class ResidualRSSMConfig(RSSMConfig):
 
     representation: str = "points"
     normalization: str = "isotropic"
+    delta_modes: int = 16
+    """The change of the rope is a sum of this many smooth modes along it (cosines, per axis),
+    so one step cannot kink the rope point by point; 0 lets every point move freely."""
 
     def __post_init__(self) -> None:
         ModelConfig.__post_init__(self)
         if self.representation != "points" or self.normalization != "isotropic":
             raise ValueError("RopeDreamer-Res works on rope points in isotropic normalisation")
+        if not 0 <= self.delta_modes <= self.n_segments:
+            raise ValueError(f"delta_modes must be in [0, {self.n_segments}], got {self.delta_modes}")
 
     @property
     def link_length(self) -> float:
@@ -72,6 +77,14 @@ class ResidualFiltered(NamedTuple):
         return ResidualLatent(self.h[:, -1], self.z[:, -1], self.states[:, -1])
 
 
+def cosine_modes(n_points: int, n_modes: int) -> torch.Tensor:
+    """``(n_points, n_modes)`` orthonormal DCT-II basis along the rope (mode k has k half waves)."""
+    i = torch.arange(n_points, dtype=torch.float64)[:, None] + 0.5
+    k = torch.arange(n_modes, dtype=torch.float64)[None]
+    basis = torch.cos(torch.pi * i * k / n_points)
+    return (basis / torch.linalg.vector_norm(basis, dim=0)).float()
+
+
 def project_onto_rope(candidate: torch.Tensor, held: torch.Tensor, anchor: torch.Tensor, link: float) -> torch.Tensor:
     """The rope closest in link directions to ``candidate (B, L, 3)`` whose links are ``link``
     long and whose point ``held (B,)`` lies at ``anchor (B, 3)``: ``(B, L, 3)``."""
@@ -90,7 +103,9 @@ class ResidualRSSM(RSSM):
     def __init__(self, config: ResidualRSSMConfig):
         super().__init__(config)
         c = config
-        self.pred_decoder = mlp(c.d_rnn + c.d_z + c.d_embed, c.d_hidden, c.state_dim, n_hidden=3)
+        out = 3 * c.delta_modes if c.delta_modes else c.state_dim
+        self.pred_decoder = mlp(c.d_rnn + c.d_z + c.d_embed, c.d_hidden, out, n_hidden=3)
+        self.register_buffer("modes", cosine_modes(c.n_segments, c.delta_modes) if c.delta_modes else None, persistent=False)
         with torch.no_grad():  # start close to "the rope follows the held point rigidly"
             self.pred_decoder[-1].weight.mul_(0.01)
             self.pred_decoder[-1].bias.zero_()
@@ -107,6 +122,8 @@ class ResidualRSSM(RSSM):
         latent ``h, z`` of the next step."""
         points = state.unflatten(-1, (-1, 3))
         delta = self.pred_decoder(torch.cat([h, z, self.state_encoder(state)], dim=-1)).unflatten(-1, (-1, 3))
+        if self.modes is not None:
+            delta = self.modes.to(delta.dtype) @ delta  # (L, K) @ (B, K, 3) -> (B, L, 3)
         held = action[:, 0].long()
         anchor = points.gather(1, held.view(-1, 1, 1).expand(-1, 1, 3)).squeeze(1) + F.pad(action[:, 1:], (0, 1))
         return project_onto_rope(points + delta, held, anchor, self.config.link_length).flatten(-2)

@@ -62,6 +62,8 @@ class TrainConfig:
     grad_clip: float = 100.0
     loss_space: str | None = None
     """Override of the model config's ``loss_space`` (None: the model's default)."""
+    direction_loss_weight: float | None = None
+    """Override of the model config's ``direction_loss_weight`` (None: the model's default)."""
     pred_horizon: int = 8
     frame: str | None = None
     """Override of the model config's frame (None: the model's default, canonical)."""
@@ -214,7 +216,7 @@ def train(
         raise ValueError(f"window of {config.window} states is longer than the trajectories ({n_states} states)")
     if dataset.split("val").size == 0 or dataset.split("train").size == 0:
         raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
-    overrides = {k: v for k, v in (("loss_space", config.loss_space), ("frame", config.frame)) if v is not None}
+    overrides = {k: getattr(config, k) for k in ("loss_space", "frame", "direction_loss_weight") if getattr(config, k) is not None}
     model_cfg = model_config(config.model, dataset.n_segments, dataset.link_length_m, pred_horizon=config.pred_horizon, **overrides)
     if config.window < model_cfg.min_window:
         raise ValueError(f"{config.model} needs windows of at least {model_cfg.min_window} states for pred_horizon {config.pred_horizon}")

@@ -35,7 +35,7 @@ def _wait_for(log: Path, text: str, process: subprocess.Popen, timeout_s: float 
 
 def main() -> None:
     parser = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", required=True, help="checkpoint for the predictor (e.g. an rssm-s best.pt)")
+    parser.add_argument("--checkpoint", help="checkpoint for the predictor (default: the shipped one)")
     parser.add_argument("--plans", type=int, default=100)
     parser.add_argument("--horizon", type=int, default=50)
     parser.add_argument("--rates", type=int, nargs="+", default=[1000, 2000, 4000], help="recorder test rates [msg/s]")
@@ -50,7 +50,9 @@ def main() -> None:
 
     from ropedreamer_core.messages.codec import decode_forecast, encode_action_plan, encode_pose_array
     from ropedreamer_core.models.checkpoint import load_checkpoint
+    from ropedreamer_core.pretrained import default_checkpoint
 
+    args.checkpoint = args.checkpoint or str(default_checkpoint())
     config = load_checkpoint(args.checkpoint).model.config
     work = Path(tempfile.mkdtemp(prefix="ropedreamer_bench_"))
     predictor = start_installed_node("predictor", {"checkpoint": args.checkpoint, "horizon": args.horizon}, work / "predictor.log")

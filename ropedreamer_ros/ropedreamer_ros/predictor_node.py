@@ -40,13 +40,13 @@ class PredictorNode(Node):
         self.link_tolerance = self.declare_parameter("link_tolerance", 0.1).value
         self.frame_id = self.declare_parameter("frame_id", "world").value
         torch.set_num_threads(self.declare_parameter("threads", 1).value)  # batch-1 inference: 1 is as fast, and leaves the sim a core
-        if not path:
-            from ropedreamer_core.pretrained import DEFAULT_CHECKPOINT
-
-            path = str(DEFAULT_CHECKPOINT)  # the shipped one
         try:
+            if not path:
+                from ropedreamer_core.pretrained import default_checkpoint
+
+                path = str(default_checkpoint())  # the shipped one
             checkpoint = load_checkpoint(path)
-        except CheckpointError as error:
+        except (CheckpointError, FileNotFoundError) as error:
             raise StartupError(str(error)) from None
         self.forecaster = checkpoint.forecaster()
         self.n_points = self.forecaster.n_segments

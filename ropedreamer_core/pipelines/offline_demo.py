@@ -1,12 +1,12 @@
-"""``ropedreamer demo`` / ``make demo``: the pipeline on small embedded defaults.
+"""``ropedreamer demo`` / ``make demo-offline``: the offline pipeline on small embedded defaults
+(``make demo`` runs the ROS node set instead: ``ropedreamer_ros/demo.py``).
 
 1. simulate a few trajectories with the dataset generator;
 2. crossing statistics and a picture of rope states;
 3. train the tiny RopeDreamer RSSM on them for a few epochs;
 4. the paper's open-loop protocol (5 warm-up steps, 50 forecast steps) on the test split: RMSE
    per step and forecast vs truth overlays.
-The ROS stages are added by their issues. Everything lands in ``out``; ``summary.json`` holds the
-figures printed at the end.
+Everything lands in ``out``; ``summary.json`` holds the figures printed at the end.
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ import numpy as np
 from ropedreamer_core.data.dataset import load_dataset
 from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
 from ropedreamer_core.data.stats import crossing_statistics
-from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, open_loop_forecasts, rmse_mm, rollout_starts
+from ropedreamer_core.evaluation.metrics import rmse_mm
+from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, open_loop_forecasts, rollout_starts
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.plots import plot_forecast_overlay, plot_rmse_per_step, plot_rope_states
 from ropedreamer_core.progress import progress_bar

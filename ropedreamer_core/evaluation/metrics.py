@@ -1,0 +1,46 @@
+"""The forecast metrics, in one place: used by ``evaluate``, ``score-bag`` and the demos.
+
+Rope states are ``(..., L, 3)`` arrays of points [m]; errors are reported in millimetres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ropedreamer_core.topology import gauss_code
+
+
+def rmse_mm(predicted: np.ndarray | torch.Tensor, truth: np.ndarray) -> np.ndarray:
+    """Root mean square point error over the rope [mm]: ``(..., L, 3)`` pairs -> ``(...)``."""
+    error = np.asarray(predicted, dtype=np.float64) - np.asarray(truth, dtype=np.float64)
+    return 1e3 * np.sqrt(np.square(error).sum(-1).mean(-1))
+
+
+def link_error_mm(predicted: np.ndarray | torch.Tensor, link_length_m: float) -> np.ndarray:
+    """Mean absolute deviation of the forecast links from their true length [mm]:
+    ``(..., L, 3)`` -> ``(...)``. Zero for the kinematic chain; the points models can stretch."""
+    links = np.linalg.norm(np.diff(np.asarray(predicted, dtype=np.float64), axis=-2), axis=-1)
+    return 1e3 * np.abs(links - link_length_m).mean(-1)
+
+
+def topology_matches(predicted: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """``(R, H)`` booleans: the Gauss codes of forecast and true rope are equal
+    (inputs ``(R, H, L, 3)``)."""
+    flat_p = predicted.reshape(-1, *predicted.shape[-2:])
+    flat_t = truth.reshape(-1, *truth.shape[-2:])
+    same = np.fromiter((gauss_code(p) == gauss_code(t) for p, t in zip(flat_p, flat_t)), dtype=bool, count=len(flat_p))
+    return same.reshape(predicted.shape[:2])
+
+
+def has_crossing(states: np.ndarray) -> np.ndarray:
+    """``(R, H)`` booleans: the rope ``(R, H, L, 3)`` crosses itself in the XY projection."""
+    flat = states.reshape(-1, *states.shape[-2:])
+    return np.fromiter((gauss_code(s) != () for s in flat), dtype=bool, count=len(flat)).reshape(states.shape[:2])
+
+
+def accuracy_on_crossing_states(matches: np.ndarray, crossing: np.ndarray) -> list[float | None]:
+    """Per step, the share of ``matches (R, H)`` among the rollouts whose true state has a
+    crossing (``crossing (R, H)``); None at steps without any."""
+    hits, counts = (matches & crossing).sum(0), crossing.sum(0)
+    return [round(float(h / c), 4) if c else None for h, c in zip(hits, counts)]
