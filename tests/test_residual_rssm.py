@@ -47,9 +47,10 @@ def test_projection_gives_exact_links_and_the_held_point_at_its_anchor():
 
 
 def test_a_zero_decoder_moves_the_rope_rigidly_with_the_commanded_held_point():
-    """With its change decoder zeroed the model predicts the last rope translated by each action:
-    the residual is relative to the previous rope, and the grasp is exact in the world frame."""
-    model, io = model_and_io()
+    """With its change decoder zeroed (and no grasp bump) the model predicts the last rope
+    translated by each action: the residual is relative to the previous rope, and the grasp is
+    exact in the world frame."""
+    model, io = model_and_io(grasp_width=0.0)
     torch.nn.init.zeros_(model.pred_decoder[-1].weight)
     torch.nn.init.zeros_(model.pred_decoder[-1].bias)
     g = torch.Generator().manual_seed(1)
@@ -59,6 +60,21 @@ def test_a_zero_decoder_moves_the_rope_rigidly_with_the_commanded_held_point():
     forecast = Forecaster(model, io).predict(points, history, plan)
     shift = torch.nn.functional.pad(plan[..., 1:].cumsum(1), (0, 1))  # (B, H, 3)
     torch.testing.assert_close(forecast, points[:, -1:] + shift[:, :, None], atol=2e-6, rtol=0)
+
+
+def test_the_grasp_bump_drags_the_rope_instead_of_translating_it():
+    """With the bump and a zero decoder the held point's neighbours follow the gripper and the far
+    end lags behind: a pulled rope, not a rigid one."""
+    model, io = model_and_io(grasp_width=2.0)
+    torch.nn.init.zeros_(model.pred_decoder[-1].weight)
+    torch.nn.init.zeros_(model.pred_decoder[-1].bias)
+    points = bent_ropes(1, torch.Generator().manual_seed(4))
+    history = torch.tensor([[0.0, 0.0, 0.0]]).expand(1, 4, 3)
+    plan = torch.tensor([[[0.0, 0.03, 0.0]]])  # pull point 0 by 30 mm
+    forecast = Forecaster(model, io).predict(points, history, plan)[0, 0]
+    moved = torch.linalg.vector_norm(forecast - points[0, -1], dim=-1)
+    assert moved[0] == pytest.approx(0.03, abs=1e-6)
+    assert moved[-1] < 0.75 * moved[0]
 
 
 def test_any_weights_give_exact_links_and_a_held_point_that_follows_the_plan():

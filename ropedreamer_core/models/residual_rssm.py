@@ -40,15 +40,27 @@ class ResidualRSSMConfig(RSSMConfig):
     representation: str = "points"
     normalization: str = "isotropic"
     delta_modes: int = 16
-    """The change of the rope is a sum of this many smooth modes along it (cosines, per axis),
-    so one step cannot kink the rope point by point; 0 lets every point move freely."""
+    """The change of the rope is a sum of this many smooth modes along it (cosines, per axis; at
+    most one per point), so one step cannot kink the rope point by point; 0 lets every point
+    move freely."""
+
+    @property
+    def n_modes(self) -> int:
+        """Modes of the change actually used (0: every point free)."""
+        return min(self.delta_modes, self.n_segments)
+
+    grasp_width: float = 6.0
+    """Width [segments] of the bump that carries the commanded displacement from the held point to
+    its neighbours in the candidate rope (0: none, the held point is only placed by the projection)."""
 
     def __post_init__(self) -> None:
         ModelConfig.__post_init__(self)
+        if self.grasp_width < 0:
+            raise ValueError(f"grasp_width must be 0 or positive, got {self.grasp_width}")
         if self.representation != "points" or self.normalization != "isotropic":
             raise ValueError("RopeDreamer-Res works on rope points in isotropic normalisation")
-        if not 0 <= self.delta_modes <= self.n_segments:
-            raise ValueError(f"delta_modes must be in [0, {self.n_segments}], got {self.delta_modes}")
+        if self.delta_modes < 0:
+            raise ValueError(f"delta_modes must be 0 or positive, got {self.delta_modes}")
 
     @property
     def link_length(self) -> float:
@@ -103,9 +115,9 @@ class ResidualRSSM(RSSM):
     def __init__(self, config: ResidualRSSMConfig):
         super().__init__(config)
         c = config
-        out = 3 * c.delta_modes if c.delta_modes else c.state_dim
+        out = 3 * c.n_modes if c.n_modes else c.state_dim
         self.pred_decoder = mlp(c.d_rnn + c.d_z + c.d_embed, c.d_hidden, out, n_hidden=3)
-        self.register_buffer("modes", cosine_modes(c.n_segments, c.delta_modes) if c.delta_modes else None, persistent=False)
+        self.register_buffer("modes", cosine_modes(c.n_segments, c.n_modes) if c.n_modes else None, persistent=False)
         with torch.no_grad():  # start close to "the rope follows the held point rigidly"
             self.pred_decoder[-1].weight.mul_(0.01)
             self.pred_decoder[-1].bias.zero_()
@@ -125,7 +137,13 @@ class ResidualRSSM(RSSM):
         if self.modes is not None:
             delta = self.modes.to(delta.dtype) @ delta  # (L, K) @ (B, K, 3) -> (B, L, 3)
         held = action[:, 0].long()
-        anchor = points.gather(1, held.view(-1, 1, 1).expand(-1, 1, 3)).squeeze(1) + F.pad(action[:, 1:], (0, 1))
+        at_held = held.view(-1, 1, 1).expand(-1, 1, 3)
+        shift = F.pad(action[:, 1:], (0, 1))  # (B, 3): the commanded displacement, none in z
+        anchor = points.gather(1, at_held).squeeze(1) + shift
+        if self.config.grasp_width:  # the held point and its neighbours follow the gripper in the candidate
+            offset = torch.arange(points.shape[1], device=points.device) - held[:, None]
+            bump = torch.exp(-0.5 * (offset / self.config.grasp_width).square()).to(delta.dtype).unsqueeze(-1)  # (B, L, 1)
+            delta = delta + bump * (shift - delta.gather(1, at_held).squeeze(1)).unsqueeze(1)
         return project_onto_rope(points + delta, held, anchor, self.config.link_length).flatten(-2)
 
     def rollout(self, start: ResidualLatent, actions: torch.Tensor) -> torch.Tensor:
