@@ -13,10 +13,12 @@ import pytest
 from ropedreamer_core.messages.cdr import CdrWriter
 from ropedreamer_core.messages.codec import (
     Stamp,
+    decode_executed_action,
     decode_float64_multiarray,
     decode_forecast,
     decode_pose_array,
     encode_action_plan,
+    encode_executed_action,
     encode_forecast,
     encode_pose_array,
     joint_names,
@@ -79,6 +81,25 @@ def test_action_plan_bytes_equal_rclpy_and_decode():
     empty = Float64MultiArray()
     dims, values = decode_float64_multiarray(serialization.serialize_message(empty))
     assert dims == [] and values.size == 0
+
+
+@pytest.mark.parametrize("reset", [False, True])
+def test_executed_action_names_its_states_and_reads_back_through_rclpy(reset):
+    data = encode_executed_action(np.array([4, 0.03, -0.01]), Stamp(1765, 5), Stamp(1765, 2_004_000), reset)
+    msg = serialization.deserialize_message(data, Float64MultiArray)
+    kind = "reset" if reset else "executed"
+    assert msg.layout.dim[0].label == f"{kind} from 1765.000000005 to 1765.002004000" and list(msg.data) == [4, 0.03, -0.01]
+    dims, executed = decode_executed_action(serialization.serialize_message(msg))
+    assert (executed.source, executed.result, executed.reset) == (Stamp(1765, 5), Stamp(1765, 2_004_000), reset)
+    assert executed.action.tolist() == [4, 0.03, -0.01] and [d[1:] for d in dims] == [(1, 3), (3, 3)]
+
+
+def test_executed_actions_that_name_no_states_read_as_such():
+    for data in (encode_action_plan(np.array([[4, 0.03, -0.01]])), serialization.serialize_message(Float64MultiArray(data=[4.0, 0.03, -0.01]))):
+        _, executed = decode_executed_action(data)
+        assert executed.source is None and executed.result is None and not executed.reset and executed.action.tolist() == [4, 0.03, -0.01]
+    with pytest.raises(ValueError, match="one row"):
+        decode_executed_action(encode_action_plan(np.zeros((2, 3))))
 
 
 @pytest.mark.parametrize(("horizon", "n_points", "frame_id"), [(3, 5, "world"), (50, 70, "map"), (1, 1, "")])

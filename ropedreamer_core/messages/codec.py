@@ -3,7 +3,9 @@
 The ROS 2 topics of the project (see README "ROS 2 interfaces") carry
 
 - ``geometry_msgs/msg/PoseArray``: a rope state, one pose per point (position [m], orientation);
-- ``std_msgs/msg/Float64MultiArray``: an action plan, rows ``[segment, dx_m, dy_m]``;
+- ``std_msgs/msg/Float64MultiArray``: an action plan, rows ``[segment, dx_m, dy_m]``; an executed
+  action is one such row whose first layout label names the stamps of the state it started from
+  and of the state it produced (see :func:`encode_executed_action`);
 - ``trajectory_msgs/msg/MultiDOFJointTrajectory``: a forecast, one point per planned action,
   one transform per rope point, ``time_from_start`` = action number (in seconds).
 
@@ -15,6 +17,7 @@ in messages, as in ROS.
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 
@@ -92,11 +95,12 @@ def decode_pose_array(data: bytes) -> PoseArrayData:
 
 
 # ------------------------------------------------------------------------ Float64MultiArray
-def write_action_plan(w: CdrWriter, actions: np.ndarray) -> CdrWriter:
-    """``(N, 3)`` rows ``[segment, dx_m, dy_m]`` -> a Float64MultiArray with layout ``[N, 3]``."""
+def write_action_plan(w: CdrWriter, actions: np.ndarray, label: str = "actions") -> CdrWriter:
+    """``(N, 3)`` rows ``[segment, dx_m, dy_m]`` -> a Float64MultiArray with layout ``[N, 3]``,
+    the first dimension labelled ``label``."""
     actions = np.asarray(actions, dtype=np.float64).reshape(-1, 3)
     w.uint32(2)
-    for label, size, stride in (("actions", len(actions), actions.size), ("segment_dx_dy", 3, 3)):
+    for label, size, stride in ((label, len(actions), actions.size), ("segment_dx_dy", 3, 3)):
         w.string(label)
         w.uint32(size)
         w.uint32(stride)
@@ -121,6 +125,49 @@ def decode_float64_multiarray(data: bytes) -> tuple[list[tuple[str, int, int]], 
     offset = r.uint32()
     values = r.float64_block(r.sequence_length(8))
     return dims, values[offset:]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ExecutedAction:
+    """An action the sim executed: ``action [segment, dx_m, dy_m]``, the stamps of the state it
+    started from (``source``) and of the state it produced (``result``), ``reset`` when the
+    physics became unstable and ``result`` is the rope reset, not the action's outcome.
+
+    ``source`` and ``result`` are None for executed actions that name no states (bags recorded
+    before the sim named them, hand-published messages); stamps are :class:`Stamp` from the sim
+    (any hashable value in tests). Two messages are never equal: each is one event."""
+
+    action: np.ndarray
+    source: object = None
+    result: object = None
+    reset: bool = False
+
+
+_EXECUTED_LABEL = re.compile(r"(executed|reset) from (\d+)\.(\d{9}) to (\d+)\.(\d{9})")
+
+
+def encode_executed_action(action: np.ndarray, source: Stamp, result: Stamp, reset: bool = False) -> bytes:
+    """Float64MultiArray CDR bytes of one executed action ``[segment, dx_m, dy_m]``: an action
+    plan of one row whose first dimension is labelled ``executed from <sec>.<nanosec> to
+    <sec>.<nanosec>`` (``reset from ...`` after an unstable action), the stamps of the state the
+    action started from and of the state it produced."""
+    label = f"{'reset' if reset else 'executed'} from {source.sec}.{source.nanosec:09d} to {result.sec}.{result.nanosec:09d}"
+    return write_action_plan(CdrWriter(), np.asarray(action).reshape(1, 3), label).bytes()
+
+
+def decode_executed_action(data: bytes) -> tuple[list[tuple[str, int, int]], ExecutedAction]:
+    """Float64MultiArray CDR bytes -> (layout dims, :class:`ExecutedAction`). A message whose
+    first label is not that of :func:`encode_executed_action` names no states; the values are
+    returned unchecked (``ValueError`` only when they are not one row of 3)."""
+    dims, values = decode_float64_multiarray(data)
+    if values.size != 3:
+        raise ValueError(f"an executed action is one row [segment, dx, dy], got {values.size} values")
+    match = _EXECUTED_LABEL.fullmatch(dims[0][0]) if dims else None
+    if match is None:
+        return dims, ExecutedAction(values)
+    kind, *numbers = match.groups()
+    source, result = Stamp(int(numbers[0]), int(numbers[1])), Stamp(int(numbers[2]), int(numbers[3]))
+    return dims, ExecutedAction(values, source, result, kind == "reset")
 
 
 # ------------------------------------------------------------------ MultiDOFJointTrajectory

@@ -2,11 +2,16 @@
 
 Subscribes ``/rope/action`` (std_msgs/Float64MultiArray, rows ``[segment, dx_m, dy_m]``);
 publishes ``/rope/state`` (geometry_msgs/PoseArray, frame ``world``: one pose per rope point, the
-capsule's orientation) at ``state_rate_hz`` and after every executed action, and
-``/rope/executed_action`` (Float64MultiArray ``[segment, dx, dy]``) just before the state it
-produced. Plans run in arrival order on a worker thread; at most ``queue_depth`` wait, more are
-logged and dropped. The rope starts as the dataset's trajectories do: straight, with
-``grasp_segment`` (random from ``seed`` when -1) lifted 50 mm and held.
+capsule's orientation; stamped when the state was reached, republished byte-identical) at
+``state_rate_hz`` and after every executed action, and ``/rope/executed_action``
+(Float64MultiArray ``[segment, dx, dy]`` whose layout label names the stamps of the state the
+action started from and of the state it produced, see
+:func:`ropedreamer_core.messages.codec.encode_executed_action`) just before that state. When the
+physics becomes unstable the rope is reset (straight, the action's segment grasped again) and the
+executed action is marked ``reset``: its state is the reset rope, not the action's outcome.
+Plans run in arrival order on a worker thread; at most ``queue_depth`` wait, more are logged and
+dropped. The rope starts as the dataset's trajectories do: straight, with ``grasp_segment``
+(random from ``seed`` when -1) lifted 50 mm and held.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ropedreamer_core.messages.codec import decode_float64_multiarray, encode_action_plan, encode_pose_array
+from ropedreamer_core.messages.codec import Stamp, decode_float64_multiarray, encode_executed_action, encode_pose_array
 from ropedreamer_core.plans import parse_action_plan
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator, SimulationUnstable
 from ropedreamer_ros.runner import StartupError, run, stamp_of
@@ -53,7 +58,8 @@ class SimNode(Node):
         self.plans: queue.Queue = queue.Queue(maxsize=depth)
         self._lock = threading.Lock()
         self._stopping = threading.Event()
-        self._state_bytes = self._encode_state()
+        self._state_stamp = stamp_of(self)
+        self._state_bytes = self._encode_state(self._state_stamp)
         self.executed = 0
         self.create_timer(1.0 / rate_hz, self.publish_state)
         self._worker = threading.Thread(target=self._execute_plans, name="rope-sim", daemon=True)
@@ -61,9 +67,9 @@ class SimNode(Node):
         self.publish_state()
         self.get_logger().info(f"rope of {segments} segments ready, segment {grasp} held; waiting for plans on /rope/action")
 
-    def _encode_state(self) -> bytes:
+    def _encode_state(self, stamp: Stamp) -> bytes:
         orientations = self.sim.orientations()[:, [1, 2, 3, 0]]  # (w, x, y, z) -> ROS (x, y, z, w)
-        return encode_pose_array(self.sim.points(), orientations, stamp_of(self), self.frame_id)
+        return encode_pose_array(self.sim.points(), orientations, stamp, self.frame_id)
 
     def publish_state(self) -> None:
         with self._lock:  # never between an executed action and the state it produced
@@ -90,16 +96,20 @@ class SimNode(Node):
             for segment, dx, dy in plan:
                 if self._stopping.is_set():
                     return
+                reset = False
                 try:
                     self.sim.apply_action(int(segment), float(dx), float(dy))
                 except SimulationUnstable as error:
                     self.get_logger().error(f"simulation unstable, rope reset: {error}")
                     self.sim.reset()
                     self.sim.grasp(int(segment))
-                state = self._encode_state()
+                    reset = True
+                source, stamp = self._state_stamp, stamp_of(self)
+                state = self._encode_state(stamp)
+                executed = encode_executed_action(np.array([segment, dx, dy]), source, stamp, reset)
                 with self._lock:
-                    self._state_bytes = state
-                    self.executed_pub.publish(encode_action_plan(np.array([[segment, dx, dy]])))
+                    self._state_bytes, self._state_stamp = state, stamp
+                    self.executed_pub.publish(executed)
                     self.state_pub.publish(state)
                 self.executed += 1
             self.get_logger().info(f"executed a plan of {len(plan)} actions ({self.executed} in all)")
