@@ -228,7 +228,7 @@ def _cmd_bag2data(args: argparse.Namespace) -> None:
         print(f"note: {note}")
     print(
         f"wrote {replay['trajectories']} trajectories x {args.actions_per_trajectory} actions to {args.out} "
-        f"from runs of {replay['runs']} paired transitions ({replay['dropped_transitions']} dropped)"
+        f"from runs of {replay['runs']} paired transitions ({replay['dropped_transitions']} dropped, {replay['resets']} sim resets)"
     )
 
 

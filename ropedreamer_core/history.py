@@ -1,10 +1,8 @@
-"""Pairing a stream of rope states and executed actions into a warm-up window for a forecaster.
+"""A warm-up window for a forecaster from a stream of rope states and executed actions.
 
-The sim publishes each executed action just before the state it produced, and republishes the
-current state (byte-identical) at a fixed rate in between. A *change* of the state is a step of
-the trajectory; it is paired with the executed action received just before it, or just after
-it (two subscriptions may deliver in either order). A change that no action explains (a lost
-message, a reset) restarts the history from that state.
+States and actions are paired by :class:`ropedreamer_core.pairing.Pairing`, the rule bag2data
+uses too; the window keeps the last steps of the current run and starts again where the run is
+cut (a sim reset, a lost message, a pairing without evidence).
 """
 
 from __future__ import annotations
@@ -13,6 +11,9 @@ import collections
 import dataclasses
 
 import numpy as np
+
+from ropedreamer_core.messages.codec import ExecutedAction
+from ropedreamer_core.pairing import Dropped, Event, Pairing, Refresh, Start, Step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,70 +27,54 @@ class Window:
 
 
 class ObservationHistory:
-    """Keeps the last ``length`` trajectory steps."""
+    """Keeps the last ``length`` trajectory steps of the current run."""
 
     def __init__(self, length: int):
         if length < 1:
             raise ValueError(f"history length must be positive, got {length}")
         self.length = length
+        self._pairing = Pairing()
         self._states: collections.deque = collections.deque(maxlen=length)
-        self._stamps: collections.deque = collections.deque(maxlen=length)
         self._actions: collections.deque = collections.deque(maxlen=max(0, length - 1))
-        self._pending: np.ndarray | None = None  # an action whose state has not arrived
-        self._unpaired: tuple[np.ndarray, object] | None = None  # a changed state whose action has not
+        self._stamp: object = None
         self.steps = 0
         self.restarts = 0
+        """Runs started after the first (resets, cuts)."""
         self.revision = 0
         """Changes whenever the window's states or actions change (not on stamp refreshes)."""
 
-    def _append(self, positions: np.ndarray, stamp: object, action: np.ndarray) -> None:
-        self._actions.append(action)
-        self._states.append(positions)
-        self._stamps.append(stamp)
-        self.steps += 1
-        self.revision += 1
+    def add_state(self, positions: np.ndarray, stamp: object) -> list[str]:
+        """A rope state ``(L, 3)`` [m] with its stamp (any object: seconds, a ROS time...).
+        Returns what could not be paired or cut the run, one line each."""
+        return self._apply(self._pairing.add_state(positions, stamp))
 
-    def _restart(self, positions: np.ndarray, stamp: object) -> None:
-        self._states.clear()
-        self._stamps.clear()
-        self._actions.clear()
-        self._states.append(positions)
-        self._stamps.append(stamp)
-        self.restarts += 1
-        self.revision += 1
+    def add_action(self, executed: ExecutedAction) -> list[str]:
+        """An executed action (see :class:`ExecutedAction`); returns as :meth:`add_state`."""
+        return self._apply(self._pairing.add_action(executed))
 
-    def add_action(self, action: np.ndarray) -> None:
-        """An executed action ``[segment, dx_m, dy_m]``."""
-        action = np.asarray(action, dtype=np.float64).reshape(3)
-        if self._unpaired is not None:
-            self._append(*self._unpaired, action)
-            self._unpaired = None
-            return
-        replaced = self._pending is not None
-        self._pending = action
-        if replaced:
-            raise ValueError("two executed actions without a state change between them; kept the second")
-
-    def add_state(self, positions: np.ndarray, stamp: object) -> None:
-        """A rope state ``(L, 3)`` [m] with its stamp (any object: seconds, a ROS time...)."""
-        positions = np.asarray(positions, dtype=np.float64)
-        if not self._states:
-            self._restart(positions, stamp)
-            self.restarts = 0
-            return
-        if self._unpaired is not None and np.array_equal(positions, self._unpaired[0]):
-            return  # republished while its action is still on the way
-        if self._unpaired is None and np.array_equal(positions, self._states[-1]):
-            self._stamps[-1] = stamp  # the same rest state again
-            return
-        if self._pending is not None:
-            self._append(positions, stamp, self._pending)
-            self._pending = None
-        elif self._unpaired is not None:  # the previous change never got its action
-            self._restart(*self._unpaired)
-            self._unpaired = (positions, stamp)
-        else:
-            self._unpaired = (positions, stamp)
+    def _apply(self, events: list[Event]) -> list[str]:
+        notes = []
+        for event in events:
+            if isinstance(event, Step):
+                self._states.append(event.positions)
+                self._actions.append(event.action)
+                self._stamp = event.stamp
+                self.steps += 1
+                self.revision += 1
+            elif isinstance(event, Start):
+                if self._states:
+                    self.restarts += 1
+                    notes.append(f"history restarted: {event.reason}")
+                self._states.clear()
+                self._actions.clear()
+                self._states.append(event.positions)
+                self._stamp = event.stamp
+                self.revision += 1
+            elif isinstance(event, Refresh):
+                self._stamp = event.stamp
+            elif isinstance(event, Dropped):
+                notes.append(f"dropped: {event.reason}")
+        return notes
 
     @property
     def ready(self) -> bool:
@@ -101,4 +86,4 @@ class ObservationHistory:
             raise ValueError("no rope state received yet")
         n = len(self._states)
         actions = np.array(list(self._actions)[len(self._actions) - (n - 1) :]) if n > 1 else np.zeros((0, 3))
-        return Window(np.stack(list(self._states)), actions.reshape(-1, 3), self._stamps[-1])
+        return Window(np.stack(list(self._states)), actions.reshape(-1, 3), self._stamp)

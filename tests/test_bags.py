@@ -14,7 +14,8 @@ from ropedreamer_core.bags.replay import bags_to_dataset, score_bag
 from ropedreamer_core.bags.writer import BagWriter
 from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
-from ropedreamer_core.messages.codec import Stamp, encode_action_plan, encode_forecast, encode_pose_array
+from ropedreamer_core.history import ObservationHistory
+from ropedreamer_core.messages.codec import Stamp, encode_action_plan, encode_executed_action, encode_forecast, encode_pose_array
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator
 from ropedreamer_core.sim.protocol import run_trajectory, sample_trajectory_plan
 from ropedreamer_core.training.trainer import TrainConfig, train
@@ -29,55 +30,97 @@ def trajectory():
     return run_trajectory(sim, sample_trajectory_plan(np.random.default_rng(2), 10, 40))
 
 
-def write_recording(path, states, actions, *, swap=(), lose_action=(), forecast_from=None, forecast=None, repeats=2):
-    """What the recorder writes: each state republished ``repeats`` times, each executed action
-    just before its state (or just after it for indices in ``swap``); actions in ``lose_action``
-    are missing."""
-    t = 0
-    with BagWriter(path) as bag:
-        def state(k):
-            return encode_pose_array(states[k], stamp=Stamp(100 + k, 0))
-
-        for _ in range(3):
-            t += 100 * MS
-            bag.write("/rope/state", state(0), t)
-        for k, action in enumerate(actions):
-            if forecast_from == k:
-                bag.write("/rope/action", encode_action_plan(actions[k:]), t + MS)
-                bag.write("/rope/forecast", encode_forecast(forecast, stamp=Stamp(100 + k, 0)), t + 2 * MS)
-            t += 100 * MS
+def write_recording(
+    path, states, actions, *, spacing_ms=100.0, state_lag_ms=1.0, named=True, lose_action=(), lose_state=(), reset_at=None,
+    forecast_from=None, forecast=None, repeats=2,
+):
+    """What the recorder writes when the sim executes an action every ``spacing_ms``: executed
+    action k, then ``state_lag_ms`` later (earlier when negative: the other subscription was
+    served first) state k+1, stamped ``100 + k + 1`` s and republished ``repeats`` times before
+    the next. ``named``: the actions name their states (this version's sim), else they carry
+    only ``[segment, dx, dy]`` (bags recorded before). Actions in ``lose_action`` and states
+    (every copy) in ``lose_state`` are missing; action ``reset_at`` is marked as a sim reset."""
+    spacing, lag = int(spacing_ms * MS), int(state_lag_ms * MS)
+    t0 = 1000 * MS
+    messages = [(t0 - (3 - i) * 100 * MS, "/rope/state", encode_pose_array(states[0], stamp=Stamp(100, 0))) for i in range(3)]
+    for k, action in enumerate(actions):
+        t = t0 + k * spacing
+        if forecast_from == k:
+            messages.append((t - 2 * MS, "/rope/action", encode_action_plan(actions[k:])))
+            messages.append((t - MS, "/rope/forecast", encode_forecast(forecast, stamp=Stamp(100 + k, 0))))
+        if named:
+            executed = encode_executed_action(action, Stamp(100 + k, 0), Stamp(101 + k, 0), reset=k == reset_at)
+        else:
             executed = encode_action_plan(action[None])
-            if k in swap:
-                bag.write("/rope/state", state(k + 1), t)
-                bag.write("/rope/executed_action", executed, t + 1 * MS)
-            else:
-                if k not in lose_action:
-                    bag.write("/rope/executed_action", executed, t)
-                bag.write("/rope/state", state(k + 1), t + 1 * MS)
-            for _ in range(repeats):
-                t += 100 * MS
-                bag.write("/rope/state", state(k + 1), t)
+        if k not in lose_action:
+            messages.append((t, "/rope/executed_action", executed))
+        if k + 1 not in lose_state:
+            state = encode_pose_array(states[k + 1], stamp=Stamp(101 + k, 0))
+            messages += [(t + lag + i * spacing // (repeats + 1), "/rope/state", state) for i in range(repeats + 1)]
+    with BagWriter(path) as bag:
+        for time_ns, topic, data in sorted(messages, key=lambda m: m[0]):
+            bag.write(topic, data, time_ns)
+
+
+def assert_one_exact_run(pairs, trajectory):
+    assert pairs.dropped == 0 and pairs.resets == 0 and len(pairs.runs) == 1, pairs.report
+    states, actions, stamps = pairs.runs[0]
+    assert np.array_equal(states, trajectory.states) and np.array_equal(actions, trajectory.actions)
+    assert stamps == [Stamp(100 + k, 0) for k in range(len(states))]
 
 
 def test_recorded_bag_opens_with_rosbags_and_pairs_back_exactly(trajectory, tmp_path):
-    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, swap={3, 17})
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions)
     with AnyReader([tmp_path / "bag"]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     assert counts["/rope/state"] == 3 + 3 * 40 and counts["/rope/executed_action"] == 40
-    pairs = pair_transitions(read_rope_bag(tmp_path / "bag"))
-    assert pairs.dropped == 0 and len(pairs.runs) == 1
-    states, actions, stamps = pairs.runs[0]
-    assert np.array_equal(states, trajectory.states) and np.array_equal(actions, trajectory.actions)
-    assert stamps[5] == Stamp(105, 0)
+    assert_one_exact_run(pair_transitions(read_rope_bag(tmp_path / "bag")), trajectory)
 
 
-def test_a_lost_action_cuts_the_run_and_is_never_mispaired(trajectory, tmp_path):
-    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, lose_action={10})
+# actions 1-5 ms apart (one action of a short rope takes 1.8-3.7 ms); the state of an action
+# delivered before or after it, by up to more than the spacing (then after the next action)
+FAST = [(1.0, 0.5), (1.0, -0.5), (1.8, 1.5), (1.8, -1.5), (2.0, 3.0), (2.0, -3.0), (3.7, 0.1), (3.7, -0.1), (5.0, 4.9), (5.0, -4.9)]
+
+
+@pytest.mark.parametrize("named", [True, False], ids=["named", "unnamed"])
+@pytest.mark.parametrize(("spacing_ms", "state_lag_ms"), FAST)
+def test_actions_milliseconds_apart_pair_exactly_in_either_delivery_order(trajectory, tmp_path, named, spacing_ms, state_lag_ms):
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=spacing_ms, state_lag_ms=state_lag_ms, named=named)
+    bag = read_rope_bag(tmp_path / "bag")
+    pairs = pair_transitions(bag)
+    assert_one_exact_run(pairs, trajectory)
+    history = ObservationHistory(len(trajectory.states))  # online, the same rule
+    for _, kind, item in sorted([(t, 0, (p, s)) for t, s, p in bag.states] + [(t, 1, a) for t, a in bag.executed], key=lambda m: m[:2]):
+        assert (history.add_state(*item) if kind == 0 else history.add_action(item)) == []
+    window = history.window()
+    assert np.array_equal(window.states, trajectory.states) and np.array_equal(window.actions, trajectory.actions)
+
+
+@pytest.mark.parametrize("named", [True, False], ids=["named", "unnamed"])
+@pytest.mark.parametrize("state_lag_ms", [1.5, -1.5])
+def test_a_lost_action_cuts_the_run_and_is_never_mispaired(trajectory, tmp_path, named, state_lag_ms):
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=2.0, state_lag_ms=state_lag_ms, named=named, lose_action={10})
     pairs = pair_transitions(read_rope_bag(tmp_path / "bag"))
     assert pairs.dropped == 1 and [len(a) for _, a, _ in pairs.runs] == [10, 29]
     assert np.array_equal(pairs.runs[1][0], trajectory.states[11:])
     assert np.array_equal(pairs.runs[1][1], trajectory.actions[11:])
-    assert any("0 executed actions" in line for line in pairs.report)
+    assert any("no executed action explains this change" in line for line in pairs.report)
+
+
+@pytest.mark.parametrize("state_lag_ms", [1.5, -1.5])
+def test_a_lost_state_drops_both_actions_around_it(trajectory, tmp_path, state_lag_ms):
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=2.0, state_lag_ms=state_lag_ms, lose_state={11})
+    pairs = pair_transitions(read_rope_bag(tmp_path / "bag"))
+    assert pairs.dropped == 2 and [len(a) for _, a, _ in pairs.runs] == [10, 28]
+    assert np.array_equal(pairs.runs[1][0], trajectory.states[12:]) and np.array_equal(pairs.runs[1][1], trajectory.actions[12:])
+
+
+def test_a_sim_reset_cuts_the_run_and_is_no_transition(trajectory, tmp_path):
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=2.0, reset_at=15)
+    pairs = pair_transitions(read_rope_bag(tmp_path / "bag"))
+    assert pairs.resets == 1 and pairs.dropped == 0 and [len(a) for _, a, _ in pairs.runs] == [15, 24]
+    assert np.array_equal(pairs.runs[1][0], trajectory.states[16:]) and np.array_equal(pairs.runs[0][1], trajectory.actions[:15])
+    assert any("sim reset after the unstable action" in line for line in pairs.report)
 
 
 def test_bag2data_writes_a_dataset_that_trains(trajectory, tmp_path):
@@ -102,6 +145,15 @@ def test_score_bag_compares_a_forecast_with_what_followed(trajectory, tmp_path, 
     assert np.allclose(result["rmse_mm_mean"], 2.0, atol=1e-3) and len(result["rmse_mm_mean"]) == 10
     assert result["topology_accuracy"] == [1.0] * 10
     assert (tmp_path / "score" / "rmse_per_step.png").is_file()
+
+
+def test_score_bag_stops_a_forecast_at_a_sim_reset(trajectory, tmp_path):
+    forecast = trajectory.states[21:31].astype(np.float64) + [0.002, 0.0, 0.0]
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, forecast_from=20, forecast=forecast, reset_at=24)
+    result = score_bag(tmp_path / "bag", tmp_path / "score")
+    assert result["resets"] == 1 and result["scored_per_step"] == [1] * 4 + [0] * 6  # states 21..24, then the reset rope
+    assert np.allclose(result["rmse_mm_mean"][:4], 2.0, atol=1e-3)
+    assert any("only 4 of its 10 steps" in note for note in result["notes"])
 
 
 def test_bad_bags_give_one_line_or_read_as_far_as_they_go(trajectory, tmp_path, capsys):

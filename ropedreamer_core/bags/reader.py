@@ -15,7 +15,8 @@ import numpy as np
 from mcap import records
 from mcap.stream_reader import StreamReader
 
-from ropedreamer_core.messages.codec import ForecastData, Stamp, decode_float64_multiarray, decode_forecast, decode_pose_array
+from ropedreamer_core.messages.codec import ExecutedAction, ForecastData, Stamp, decode_executed_action, decode_forecast, decode_pose_array
+from ropedreamer_core.pairing import Dropped, Pairing, Start, Step
 
 STATE, EXECUTED, FORECAST = "/rope/state", "/rope/executed_action", "/rope/forecast"
 NEEDED = (STATE, EXECUTED)
@@ -28,8 +29,8 @@ class RopeBag:
     path: str
     states: list[tuple[int, Stamp, np.ndarray]] = dataclasses.field(default_factory=list)
     """``(log_time_ns, header stamp, positions (L, 3) [m])``"""
-    executed: list[tuple[int, np.ndarray]] = dataclasses.field(default_factory=list)
-    """``(log_time_ns, action [segment, dx, dy])``"""
+    executed: list[tuple[int, ExecutedAction]] = dataclasses.field(default_factory=list)
+    """``(log_time_ns, executed action)``"""
     forecasts: list[tuple[int, ForecastData]] = dataclasses.field(default_factory=list)
     warnings: list[str] = dataclasses.field(default_factory=list)
     topics: set[str] = dataclasses.field(default_factory=set)
@@ -84,16 +85,11 @@ def _add_message(bag: RopeBag, topic: str, time_ns: int, data: bytes) -> None:
             state = decode_pose_array(data)
             bag.states.append((time_ns, state.stamp, state.positions))
         elif topic == EXECUTED:
-            bag.executed.append((time_ns, decode_float64_multiarray(data)[1]))
+            bag.executed.append((time_ns, decode_executed_action(data)[1]))
         elif topic == FORECAST:
             bag.forecasts.append((time_ns, decode_forecast(data)))
     except ValueError as error:
         bag.warnings.append(f"{topic} message at {time_ns} ns undecodable: {error}")
-
-
-PAIRING_SLACK_NS = 5_000_000
-"""An executed action may be received up to 5 ms after the state it produced (the two topics
-are delivered by separate subscriptions, in either order)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,66 +97,57 @@ class Transitions:
     """Consecutive runs of (state, action, state, ...) recovered from a bag.
 
     ``runs`` holds ``(states (n+1, L, 3), actions (n, 3), stamps)`` per run; ``dropped`` counts
-    transitions that could not be paired; ``report`` says what happened where."""
+    transitions that could not be paired, ``resets`` the sim resets that cut a run; ``report``
+    says what happened where."""
 
     runs: list[tuple[np.ndarray, np.ndarray, list[Stamp]]]
     dropped: int
+    resets: int
     report: list[str]
 
 
 def pair_transitions(bag: RopeBag) -> Transitions:
-    """Pair executed actions with the state changes they caused.
-
-    The sim republishes its current state at a fixed rate, byte-identical while the rope rests;
-    a *change* of the state is a transition. Each change is paired with the one executed action
-    received before it (or at most :data:`PAIRING_SLACK_NS` after it) and after the previous
-    change. A change without an action (a gap in the recording, a sim reset), a second action
-    for the same change, or a change of rope size cuts the run there; the transition is dropped
-    and reported, never mis-paired.
+    """Pair executed actions with the state changes they caused, by the rule the predictor uses
+    online (:mod:`ropedreamer_core.pairing`), fed with the messages in the order the recorder
+    received them. A change that cannot be paired, a sim reset or a change of rope size cuts
+    the run there; what cannot be paired is dropped and reported, never mis-paired.
     """
     missing = [topic for topic in NEEDED if topic not in bag.topics]
     if missing:
         raise ValueError(f"{bag.path} lacks the topic(s) {', '.join(missing)} needed to recover transitions")
-    changes: list[tuple[int, Stamp, np.ndarray]] = []
-    for time_ns, stamp, positions in bag.states:
-        if not changes or positions.shape != changes[-1][2].shape or not np.array_equal(positions, changes[-1][2]):
-            changes.append((time_ns, stamp, positions))
-    # actions[j] -> index of the change it produced
-    assigned: dict[int, list[np.ndarray]] = {}
-    report: list[str] = []
-    dropped = 0
-    change_times = np.array([c[0] for c in changes], dtype=np.int64)
-    for time_ns, action in bag.executed:
-        index = int(np.searchsorted(change_times, time_ns - PAIRING_SLACK_NS, side="left"))
-        if index == 0 or index >= len(changes):
-            dropped += 1
-            report.append(f"{time_ns} ns: executed action with no state change {'before' if index == 0 else 'after'} it; dropped")
-            continue
-        assigned.setdefault(index, []).append(action.reshape(3))
+    arrivals = sorted([(t, 0, k) for k, (t, _, _) in enumerate(bag.states)] + [(t, 1, k) for k, (t, _) in enumerate(bag.executed)])
+    pairing = Pairing()
     runs: list[tuple[np.ndarray, np.ndarray, list[Stamp]]] = []
-    states, stamps, actions = [changes[0][2]] if changes else [], [changes[0][1]] if changes else [], []
+    states: list[np.ndarray] = []
+    stamps: list[Stamp] = []
+    actions: list[np.ndarray] = []
+    report: list[str] = []
+    dropped = resets = 0
 
-    def cut(index: int) -> None:
-        nonlocal states, stamps, actions
+    def close_run() -> None:
         if actions:
             runs.append((np.stack(states), np.stack(actions), stamps))
-        states, stamps, actions = [changes[index][2]], [changes[index][1]], []
 
-    for index in range(1, len(changes)):
-        time_ns, stamp, positions = changes[index]
-        paired = assigned.get(index, [])
-        if positions.shape != states[-1].shape:
-            report.append(f"{time_ns} ns: the rope changed from {len(states[-1])} to {len(positions)} points; new run")
-            dropped += len(paired)
-            cut(index)
-        elif len(paired) != 1:
-            dropped += max(1, len(paired))
-            report.append(f"{time_ns} ns: a state change with {len(paired)} executed actions; transition dropped, run cut")
-            cut(index)
-        else:
-            states.append(positions)
-            stamps.append(stamp)
-            actions.append(paired[0])
-    if actions:
-        runs.append((np.stack(states), np.stack(actions), stamps))
-    return Transitions(runs, dropped, report)
+    def settled():
+        """``(receive time [ns], events)`` per message in arrival order, then the bag's end."""
+        for time_ns, topic, k in arrivals:
+            yield time_ns, pairing.add_state(bag.states[k][2], bag.states[k][1]) if topic == 0 else pairing.add_action(bag.executed[k][1])
+        yield (arrivals[-1][0] if arrivals else 0), pairing.flush()
+
+    for time_ns, events in settled():
+        for event in events:
+            if isinstance(event, Step):
+                states.append(event.positions)
+                stamps.append(event.stamp)
+                actions.append(event.action)
+            elif isinstance(event, Start):
+                close_run()
+                states, stamps, actions = [event.positions], [event.stamp], []
+                resets += event.reset
+                if event.reason != "first state":
+                    report.append(f"{time_ns} ns: {event.reason}; new run")
+            elif isinstance(event, Dropped):
+                dropped += 1
+                report.append(f"{time_ns} ns: {event.reason}; dropped")
+    close_run()
+    return Transitions(runs, dropped, resets, report)

@@ -26,12 +26,13 @@ def bags_to_dataset(bags: list[str | os.PathLike], out_dir: str | os.PathLike, a
     ``replay`` record (runs, trajectories, dropped transitions, warnings)."""
     if actions_per_trajectory <= 0:
         raise ValueError(f"actions per trajectory must be positive, got {actions_per_trajectory}")
-    states, actions, notes, lengths, dropped = [], [], [], [], 0
+    states, actions, notes, lengths, dropped, resets = [], [], [], [], 0, 0
     for path in bags:
         bag = read_rope_bag(path)
         pairs = pair_transitions(bag)
         notes += bag.warnings + pairs.report
         dropped += pairs.dropped
+        resets += pairs.resets
         for run_states, run_actions, _ in pairs.runs:
             lengths.append(len(run_actions))
             for start in range(0, len(run_actions) - actions_per_trajectory + 1, actions_per_trajectory):
@@ -52,7 +53,7 @@ def bags_to_dataset(bags: list[str | os.PathLike], out_dir: str | os.PathLike, a
     manifest_io.prepare_directory(out, spec)
     manifest_io.write_shard(out / manifest_io.shard_name(0), np.arange(n), states, actions, [])
     manifest = manifest_io.finalize(out, spec, 1, n_points, rope["link_length_m"])
-    manifest["replay"] = {"runs": lengths, "trajectories": n, "dropped_transitions": dropped, "notes": notes}
+    manifest["replay"] = {"runs": lengths, "trajectories": n, "dropped_transitions": dropped, "resets": resets, "notes": notes}
     manifest_io.write_manifest(out, manifest)
     return manifest
 
@@ -102,6 +103,7 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
         "topology_accuracy": np.nanmean(matches[scored], axis=0).round(4).tolist(),
         "scored_per_step": (~np.isnan(errors[scored])).sum(0).tolist(),
         "dropped_transitions": pairs.dropped,
+        "resets": pairs.resets,
         "notes": notes + pairs.report,
     }
     out = Path(out_dir)

@@ -22,7 +22,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ropedreamer_core.history import ObservationHistory
-from ropedreamer_core.messages.codec import decode_float64_multiarray, decode_pose_array, encode_forecast
+from ropedreamer_core.messages.codec import decode_executed_action, decode_float64_multiarray, decode_pose_array, encode_forecast
 from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
 from ropedreamer_core.plans import check_rope_state, parse_action_plan
 from ropedreamer_ros.runner import StartupError, run
@@ -68,18 +68,22 @@ class PredictorNode(Node):
             return
         if not self.history.ready:
             self.get_logger().info("first rope state received: forecasting plans from now on")
-        self.history.add_state(positions, state.stamp)
+        self._log_pairing(self.history.add_state(positions, state.stamp))
         self._current_belief()
 
     def on_executed(self, data: bytes) -> None:
         try:
-            dims, values = decode_float64_multiarray(data)
-            action = parse_action_plan(values, self.n_points, self.max_step_m, dims)
-            if len(action) != 1:
-                raise ValueError(f"an executed action is one row, got {len(action)}")
-            self.history.add_action(action[0])
+            dims, executed = decode_executed_action(data)
+            parse_action_plan(executed.action, self.n_points, self.max_step_m, dims)
         except ValueError as error:
             self.get_logger().warning(f"ignored /rope/executed_action: {error}")
+            return
+        self._log_pairing(self.history.add_action(executed))
+
+    def _log_pairing(self, notes: list[str]) -> None:
+        """What the history could not pair, or where it restarted (a sim reset, a lost message)."""
+        for note in notes:
+            self.get_logger().warning(note)
 
     def on_plan(self, data: bytes) -> None:
         start = time.perf_counter()
