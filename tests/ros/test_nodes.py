@@ -11,15 +11,18 @@ import numpy as np
 import pytest
 import torch
 
-from ropedreamer_core.messages.codec import decode_forecast, decode_pose_array, encode_pose_array
+from ropedreamer_core.bags.reader import pair_transitions, read_rope_bag
+from ropedreamer_core.messages.codec import decode_forecast, decode_pose_array, encode_action_plan, encode_pose_array
 from ropedreamer_core.models.checkpoint import save_checkpoint
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM
+from ropedreamer_core.pairing import held_point_miss_m
 
 SEGMENTS = 10
 LINK_M = 0.01
+PLAN = 20
 
 
 def test_install_tree_has_the_executables_and_the_ament_index_entry(ros_install):
@@ -58,14 +61,25 @@ class Probe:
         self.rclpy = rclpy
         self.node = rclpy.create_node("probe")
         self.states, self.executed, self.forecasts = [], [], []
-        self.node.create_subscription(PoseArray, "/rope/state", lambda b: self.states.append(decode_pose_array(b)), 10, raw=True)
-        self.node.create_subscription(Float64MultiArray, "/rope/executed_action", lambda m: self.executed.append(list(m.data)), 10)
+        self.node.create_subscription(PoseArray, "/rope/state", self._on_state, 10, raw=True)
+        self.node.create_subscription(Float64MultiArray, "/rope/executed_action", self._on_executed, 10)
         self.node.create_subscription(
             MultiDOFJointTrajectory, "/rope/forecast", lambda b: self.forecasts.append((time.perf_counter(), decode_forecast(b))), 10, raw=True
         )
         self.plans = self.node.create_publisher(Float64MultiArray, "/rope/action", 10)
         self.fake_states = self.node.create_publisher(PoseArray, "/rope/state", 10)
+        self.fake_executed = self.node.create_publisher(Float64MultiArray, "/rope/executed_action", 10)
         self.Float64MultiArray = Float64MultiArray
+
+    def _on_executed(self, msg) -> None:
+        if msg.layout.dim and msg.layout.dim[0].label.startswith(("executed from", "reset from")):
+            self.executed.append(list(msg.data))  # the sim's (they name their states), not the test's own
+
+    def _on_state(self, data: bytes) -> None:
+        try:
+            self.states.append(decode_pose_array(data))
+        except ValueError:
+            pass  # the test's own cut-off bytes
 
     def spin_until(self, condition, timeout_s: float = 30.0, what: str = "") -> None:
         deadline = time.monotonic() + timeout_s
@@ -91,7 +105,7 @@ def assert_rope_like(positions: np.ndarray) -> None:
 def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, tmp_path):
     bag = tmp_path / "bag"
     recorder = start_node("recorder", output_dir=str(bag))
-    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, seed=3)
+    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, grasp_segment=4)  # the plan moves segment 4: no regrasp
     predictor = start_node("predictor", checkpoint=str(checkpoint))
     for node, text in ((recorder, "recording"), (sim, "waiting for plans"), (predictor, "ready for ropes of 10 points")):
         node.wait_for_log(text)
@@ -103,19 +117,22 @@ def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, 
     probe.spin_until(lambda: len(probe.states) > stamps, what="a fresh state")
     start_stamp = probe.states[-1].stamp
 
-    plan = np.column_stack([np.full(10, 4.0), 0.03 * np.cos(np.arange(10)), 0.03 * np.sin(np.arange(10))])
+    # one 20-action plan; consecutive headings 2.4 rad apart, so a transition paired with a
+    # neighbouring action would miss the held point's motion by 90 mm
+    heading = 2.4 * np.arange(PLAN)
+    plan = np.column_stack([np.full(PLAN, 4.0), 0.05 * np.cos(heading), 0.05 * np.sin(heading)])
     probe.publish_plan(plan.ravel())
     probe.spin_until(lambda: probe.forecasts, what="a forecast")
     _, forecast = probe.forecasts[0]
-    assert forecast.positions.shape == (10, SEGMENTS, 3) and forecast.joint_names[0] == "segment_0"
+    assert forecast.positions.shape == (PLAN, SEGMENTS, 3) and forecast.joint_names[0] == "segment_0"
     assert_rope_like(forecast.positions)
     assert forecast.stamp == start_stamp  # stamped with the state it started from
-    probe.spin_until(lambda: len(probe.executed) >= 10, timeout_s=60, what="10 executed actions")
+    probe.spin_until(lambda: len(probe.executed) >= PLAN, timeout_s=60, what=f"{PLAN} executed actions")
     assert np.allclose(np.array(probe.executed), plan)
     for state in probe.states:
         assert state.frame_id == "world" and state.positions.shape == (SEGMENTS, 3)
         assert_rope_like(state.positions)
-    probe.spin_until(lambda: len(probe.states) >= 16, what="the states after the plan")
+    probe.spin_until(lambda: len(probe.states) >= stamps + PLAN + 2, what="the states after the plan")
     time.sleep(0.5)
 
     assert sim.stop(signal.SIGTERM) == 0
@@ -123,25 +140,64 @@ def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, 
     assert recorder.stop(signal.SIGINT) == 0
     for node in (sim, predictor, recorder):
         assert "Traceback" not in node.log()
+    assert "dropped:" not in predictor.log() and "history restarted" not in predictor.log()  # paired every step online
 
     from rosbags.highlevel import AnyReader
 
     with AnyReader([bag]) as reader:
         counts = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
-        assert counts["/rope/executed_action"] == ("std_msgs/msg/Float64MultiArray", 10)
+        assert counts["/rope/executed_action"] == ("std_msgs/msg/Float64MultiArray", PLAN)
         assert counts["/rope/action"] == ("std_msgs/msg/Float64MultiArray", 1)
         assert counts["/rope/forecast"] == ("trajectory_msgs/msg/MultiDOFJointTrajectory", 1)
-        assert counts["/rope/state"][0] == "geometry_msgs/msg/PoseArray" and counts["/rope/state"][1] >= 11
+        assert counts["/rope/state"][0] == "geometry_msgs/msg/PoseArray" and counts["/rope/state"][1] >= PLAN + 1
         forecasts = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/rope/forecast"]
-    assert len(forecasts[0].points) == 10 and len(forecasts[0].points[0].transforms) == SEGMENTS
+    assert len(forecasts[0].points) == PLAN and len(forecasts[0].points[0].transforms) == SEGMENTS
+
+    # bag2data's pairing, checked transition by transition against the held point's motion
+    pairs = pair_transitions(read_rope_bag(bag))
+    assert pairs.dropped == 0 and pairs.resets == 0 and [len(a) for _, a, _ in pairs.runs] == [PLAN], pairs.report
+    states, actions, _ = pairs.runs[0]
+    assert np.array_equal(actions, plan)
+    miss = [held_point_miss_m(states[k], states[k + 1], actions[k]) for k in range(PLAN)]
+    neighbour = [held_point_miss_m(states[k], states[k + 1], actions[k + d]) for k in range(PLAN) for d in (-1, 1) if 0 <= k + d < PLAN]
+    assert max(miss) < 2e-3 and min(neighbour) > 0.08
+
+
+def test_a_sim_reset_is_marked_and_cuts_the_run_online_and_in_the_bag(start_node, checkpoint, ros_context, tmp_path):
+    bag = tmp_path / "bag"
+    recorder = start_node("recorder", output_dir=str(bag))
+    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, grasp_segment=4, max_step_m=3.0)
+    predictor = start_node("predictor", checkpoint=str(checkpoint), max_step_m=3.0)
+    for node, text in ((recorder, "recording"), (sim, "waiting for plans"), (predictor, "first rope state received")):
+        node.wait_for_log(text)
+    probe = Probe(ros_context)
+    probe.wait_for_subscribers("/rope/action", 3)
+    probe.spin_until(lambda: probe.states, what="a rope state")
+    unstable = [4, 2.5, 0.0]  # takes the rope off the 2 m x 2 m floor: the physics is declared unstable
+    plan = np.array([[4, 0.03, 0.0], [4, 0.0, 0.03], unstable, [4, -0.03, 0.0], [4, 0.0, -0.03]])
+    probe.publish_plan(plan.ravel())
+    probe.spin_until(lambda: len(probe.executed) >= 5, what="5 executed actions")
+    sim.wait_for_log("simulation unstable, rope reset")
+    predictor.wait_for_log("history restarted: sim reset after the unstable action [4.0, 2.5, 0.0]")
+    probe.spin_until(lambda: len(probe.states) >= 8, what="the states after the plan")
+    time.sleep(0.5)
+    assert sim.stop() == 0 and predictor.stop() == 0 and recorder.stop() == 0
+
+    pairs = pair_transitions(read_rope_bag(bag))
+    assert pairs.resets == 1 and pairs.dropped == 0 and [len(a) for _, a, _ in pairs.runs] == [2, 2], pairs.report
+    assert np.array_equal(pairs.runs[0][1], plan[:2]) and np.array_equal(pairs.runs[1][1], plan[3:])
+    assert np.abs(pairs.runs[1][0][0, :, 1]).max() < 1e-3  # the second run starts from the reset rope: straight along x
 
 
 def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, ros_context):
-    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, max_step_m=0.1)
     predictor = start_node("predictor", checkpoint=str(checkpoint), max_step_m=0.1)
-    sim.wait_for_log("waiting for plans")
     predictor.wait_for_log("ready for ropes")
     probe = Probe(ros_context)
+    probe.wait_for_subscribers("/rope/action", 1)
+    probe.publish_plan([3, 0.0, 0.05])
+    predictor.wait_for_log("got a plan before any rope state: no forecast")
+    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, max_step_m=0.1)
+    sim.wait_for_log("waiting for plans")
     probe.wait_for_subscribers("/rope/action", 2)
     predictor.wait_for_log("first rope state received")
     probe.spin_until(lambda: len(probe.states) >= 3, what="rope states")
@@ -164,15 +220,34 @@ def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, 
     for data in bad_states:
         probe.fake_states.publish(data)
     probe.fake_states.publish(good)
-    for message in list(bad_plans) + ["needs 10 points", "NaN or inf positions", "not 10 mm"]:
+    bad_executed = {
+        "ignored /rope/executed_action: an executed action is one row [segment, dx, dy], got 6 values": encode_action_plan(np.zeros((2, 3))),
+        "ignored /rope/executed_action: action 0 holds NaN or inf": encode_action_plan(np.array([[3, np.nan, 0.0]])),
+        "ignored /rope/executed_action: action 0: segment 12 is not an integer in [0, 9]": encode_action_plan(np.array([[12, 0.0, 0.0]])),
+    }
+    for data in bad_executed.values():
+        probe.fake_executed.publish(data)
+    truncated = {  # cut-off CDR bytes on each topic a node reads
+        "ignored a state on /rope/state: sequence of 10 elements does not fit": (probe.fake_states, good[: len(good) // 2]),
+        "ignored a plan on /rope/action: message truncated": (probe.plans, encode_action_plan(np.array([[3, 0.0, 0.05]]))[:-4]),
+        "ignored /rope/executed_action: message truncated": (probe.fake_executed, encode_action_plan(np.array([[3, 0.0, 0.05]]))[:-4]),
+    }
+    for publisher, data in truncated.values():
+        publisher.publish(data)
+    for message in list(bad_plans) + ["needs 10 points", "NaN or inf positions", "not 10 mm"] + list(bad_executed) + list(truncated):
         predictor.wait_for_log(message, timeout_s=15)
-    for message in bad_plans:
+    for message in list(bad_plans) + ["ignored a plan on /rope/action: message truncated"]:
         sim.wait_for_log(message, timeout_s=15)
     probe.publish_plan([3, 0.0, 0.05])
     probe.spin_until(lambda: probe.forecasts, what="a forecast after the bad input")
     probe.spin_until(lambda: probe.executed, what="the good action executed")
-    assert probe.forecasts[0][1].positions.shape == (1, SEGMENTS, 3)
+    sim.wait_for_log("executed a plan of 1 actions (1 in all)")
+    quiet_until = time.monotonic() + 1.0
+    probe.spin_until(lambda: time.monotonic() > quiet_until, what="1 s in which nothing else may run")
+    assert probe.executed == [[3.0, 0.0, 0.05]]  # only the good action ran
+    assert [f.positions.shape for _, f in probe.forecasts] == [(1, SEGMENTS, 3)]
     assert sim.stop() == 0 and predictor.stop() == 0
+    assert "Traceback" not in sim.log() + predictor.log()
 
 
 def test_predictor_without_a_usable_checkpoint_exits_non_zero(start_node, tmp_path):
