@@ -32,17 +32,25 @@ def test_round_trip_of_random_chains_is_exact(n_points, link_m):
     state = kinematics.encode(points, link_length_m=link_m)
     assert state.shape == (64, kinematics.state_size(n_points))
     back = kinematics.decode(state, link_m)
-    assert np.abs(back - points).max() <= 1e-5 * max(1.0, link_m / 0.01)
+    assert np.abs(back - points).max() <= 1e-12 * max(1.0, np.abs(points).max())  # float64: measured 2e-16 to 1.4e-14
     quats = state[:, 3:].reshape(64, n_points - 1, 4)
     assert np.allclose(np.linalg.norm(quats, axis=-1), 1.0, atol=1e-12)
     assert (quats[..., 0] >= 0).all()  # sign-canonical
 
 
-def test_round_trip_of_simulated_states_is_within_1e_5_m(short_trajectory):
-    _, trajectory = short_trajectory
-    states = trajectory.states.astype(np.float64)
-    back = kinematics.decode(kinematics.encode(states, link_length_m=0.01), 0.01)
-    assert np.abs(back - states).max() <= 1e-5
+def test_round_trip_of_simulated_states_is_within_1e_12_m():
+    from ropedreamer_core.sim import RopeSimulator
+    from ropedreamer_core.sim.protocol import sample_trajectory_plan
+
+    sim = RopeSimulator()
+    plan = sample_trajectory_plan(np.random.default_rng(3), sim.scene.n_segments, 3)
+    sim.grasp(plan.grasp_segment)
+    states = [sim.points()]  # float64, as the simulator computes them (the datasets store float32)
+    for segment, dx, dy in plan.actions:
+        sim.apply_action(int(segment), dx, dy)
+        states.append(sim.points())
+    back = kinematics.decode(kinematics.encode(np.stack(states), link_length_m=0.01), 0.01)
+    assert np.abs(back - np.stack(states)).max() <= 1e-12  # measured 3e-16
 
 
 def test_float32_torch_round_trip_stays_below_1e_5_m(short_trajectory):

@@ -63,6 +63,33 @@ def test_loss_is_finite_and_reaches_every_parameter(name):
     assert not missing, f"no gradient reaches {missing}"
 
 
+@pytest.mark.parametrize("name", TINY)
+def test_loss_targets_are_the_states_the_plans_actions_lead_to(name):
+    """States and actions tagged with their time index: every rollout step of the loss must be
+    compared with the state its action produced (state t+1 after action t), not one later."""
+    model = tiny(name).train()
+    window = model.config.min_window + 3
+    time = torch.arange(float(window))
+    states = time[None, :, None].expand(2, window, model.config.state_dim).contiguous()  # state t holds t
+    tagged = torch.stack([torch.zeros(window - 1), time[:-1], torch.zeros(window - 1)], dim=-1)
+    plans, targets = [], []
+    rollout = model.rollout
+
+    def recording_rollout(start, plan):
+        plans.append(plan)
+        return rollout(start, plan)
+
+    def recording_error(prediction, target):
+        targets.append(target)
+        return (prediction - target).square().mean(-1)
+
+    model.rollout = recording_rollout
+    model.loss(states, tagged.expand(2, window - 1, 3), error=recording_error)
+    assert len(plans) == 1 and plans[0].shape[1] == model.config.pred_horizon
+    target = next(t for t in targets if t.shape[:2] == plans[0].shape[:2])
+    assert torch.equal(target[..., 0], plans[0][..., 1] + 1)  # action t (tagged t) -> state t + 1
+
+
 @pytest.mark.parametrize("name", ["ganet-tiny", "inbilstm-tiny"])
 def test_short_windows_are_refused(name):
     model = tiny(name)

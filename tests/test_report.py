@@ -9,7 +9,9 @@ import torch
 
 from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
+from ropedreamer_core.evaluation.open_loop import rmse_mm
 from ropedreamer_core.evaluation.report import topology_matches
+from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.models.checkpoint import save_checkpoint
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
@@ -54,11 +56,17 @@ def test_evaluate_writes_a_report_for_every_checkpoint(long_dataset_dir, tmp_pat
     assert report["rollouts"] == 1 and report["horizon"] == 50
     a, b = report["models"]["rssm-tiny (a)"], report["models"]["rssm-tiny (b)"]
     assert a["rmse_mm_mean"] == b["rmse_mm_mean"]  # the same weights give the same forecasts
-    assert len(a["rmse_mm_mean"]) == 50 and all(0 < r < 1e4 for r in a["rmse_mm_mean"])
+    # the one rollout, recomputed: the test trajectory's states 0-4 observed, 5-54 forecast
+    states, actions = load_dataset(long_dataset_dir).subset("test")
+    forecaster = load_checkpoint(tmp_path / "a" / "best.pt").forecaster()
+    latent = forecaster.observe(states[:1, :5], actions[:1, :4])
+    forecast = forecaster.forecast(latent, actions[:1, 4:54]).numpy()[0]
+    assert np.allclose(a["rmse_mm_mean"], rmse_mm(forecast, states[0, 5:55]), atol=2e-3)
     assert all(0.0 <= x <= 1.0 for x in a["topology_accuracy"])
     assert len(a["link_error_mm_mean"]) == 50 and max(a["link_error_mm_mean"]) < 1e-3  # the chain keeps its links
     still = report["reference"]["no change (last observed state)"]
-    assert len(still["rmse_mm_mean"]) == 50 and still["rmse_mm_mean"][0] > 0  # the rope does move
+    assert np.allclose(still["rmse_mm_mean"], rmse_mm(states[0, 4], states[0, 5:55]), atol=2e-3)  # state 4 held
+    assert still["rmse_mm_mean"][0] > 5  # the rope does move (about 50 mm at the held point)
     assert "| no change (last observed state) |" in (out / "report.md").read_text()
     assert {p.name for p in out.iterdir()} >= {"report.json", "report.md", "rmse_per_step.png", "topology_per_step.png", "overlay_t20.png"}
 

@@ -7,11 +7,13 @@ from pathlib import Path
 
 import mcap.reader
 import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
 
 from ropedreamer_core.bags.reader import pair_transitions, read_rope_bag
 from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
+from ropedreamer_core.evaluation.open_loop import rmse_mm
 
 SAMPLE = Path(__file__).resolve().parents[1] / "bags" / "sample_demo"
 
@@ -46,4 +48,11 @@ def test_sample_bag_replays_into_a_dataset_and_scores(tmp_path, capsys):
     result = json.loads((tmp_path / "score" / "score.json").read_text())
     assert result["scored"] == 2 and len(result["rmse_mm_mean"]) == 50
     assert result["scored_per_step"][:5] == [2, 2, 2, 2, 2] and result["scored_per_step"][-1] == 1  # the warm-up plan had 5 steps
-    assert all(r > 0 for r in result["rmse_mm_mean"])
+    # step 1 of each recorded forecast beats holding the state it started from (the bag is fixed data)
+    bag = read_rope_bag(SAMPLE)
+    states, _, stamps = pair_transitions(bag).runs[0]
+    starts = [stamps.index(forecast.stamp) for _, forecast in bag.forecasts]
+    step1 = [rmse_mm(forecast.positions[0], states[i + 1]) for (_, forecast), i in zip(bag.forecasts, starts)]
+    hold = [rmse_mm(states[i], states[i + 1]) for i in starts]
+    assert starts == [0, 5] and np.round(step1, 1).tolist() == [15.2, 26.8] and np.round(hold, 1).tolist() == [26.5, 34.0]
+    assert result["rmse_mm_mean"][0] == pytest.approx(np.mean(step1), abs=1e-3)

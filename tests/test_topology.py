@@ -65,6 +65,16 @@ def test_adjacent_segments_and_collinear_overlap_are_not_crossings():
     assert gauss_code(polyline([(0, 0), (1, 0), (0.0, 1e-9)], 0.0)) == ()
 
 
+def test_segments_two_apart_cross_and_adjacent_ones_never_do():
+    # a tight loop: segment 0 (0,0)-(2,0) is crossed by segment 2 (1.5,1)-(1,-1), one segment between
+    crossings = find_crossings(polyline([(0, 0), (2, 0), (1.5, 1), (1, -1)], [0.0, 0.0, 1.0, 1.0]))
+    assert len(crossings) == 1 and (crossings.arc_a[0], crossings.arc_b[0]) == pytest.approx((0.625, 2.5))
+    # a sharp fold at every angle: adjacent segments only meet at their shared point
+    for angle in np.linspace(1e-3, np.pi, 200):
+        xy = [(0.0, 0.0), (0.01, 0.0), (0.01 - 0.01 * np.cos(angle), 0.01 * np.sin(angle))]
+        assert len(find_crossings(polyline(xy, 0.0))) == 0
+
+
 def test_same_curve_in_metres_and_millimetres_gives_the_same_code():
     rng = np.random.default_rng(0)
     for _ in range(20):

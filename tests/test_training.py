@@ -107,6 +107,31 @@ def test_unusable_checkpoint_files_are_refused_with_one_line(tmp_path):
         assert "\n" not in str(error.value) and name in str(error.value)
 
 
+UNPICKLED = []
+
+
+def _record_unpickling() -> str:
+    UNPICKLED.append(True)
+    return "ran"
+
+
+class RunsCodeWhenUnpickled:
+    """Pickled as a call of :func:`_record_unpickling`: loading it runs that code."""
+
+    def __reduce__(self):
+        return (_record_unpickling, ())
+
+
+def test_a_checkpoint_holding_a_pickled_object_is_refused_without_running_it(tmp_path):
+    saved_model(tmp_path / "m.pt")
+    payload = torch.load(tmp_path / "m.pt", weights_only=True)
+    payload["data"]["note"] = RunsCodeWhenUnpickled()  # otherwise a valid checkpoint
+    torch.save(payload, tmp_path / "pickled.pt")
+    with pytest.raises(CheckpointError, match="pickled.pt is not a readable checkpoint"):
+        load_checkpoint(tmp_path / "pickled.pt")
+    assert UNPICKLED == []
+
+
 def test_cli_train_writes_a_run(tiny_dataset_dir, tmp_path, capsys):
     out = tmp_path / "cli"
     args = ["train", "--data", str(tiny_dataset_dir), "--model", "rssm-tiny", "--out", str(out), "--epochs", "1"]
