@@ -106,6 +106,7 @@ class Pairing:
         if self._last is None or positions.shape != self._last.shape:
             reason = "first state" if self._last is None else f"the rope changed from {len(self._last)} to {len(positions)} points"
             events = self._drop_waiting(f"{reason}: ") if self._last is not None else []
+            self._actions = [a for a in self._actions if a.result is None or a.result != stamp]  # the run starts at their state
             return events + [self._start(positions, stamp, reason)]
         if np.array_equal(positions, self._last):
             self._stamps = (self._stamps[0], stamp)

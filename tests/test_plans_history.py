@@ -90,6 +90,14 @@ def test_history_pairs_named_states_and_actions_delivered_out_of_step():
     assert window.states[:, 0, 0].tolist() == [0.0, 1.0, 2.0, 3.0] and len(window.actions) == 3 and history.restarts == 0
 
 
+def test_an_action_received_before_the_first_state_it_produced_is_no_loss():
+    history = ObservationHistory(3)
+    assert history.add_action(named(1)) == []  # the predictor started between the two messages
+    assert history.add_state(rope_at(1.0), 1.0) == []
+    assert history.add_action(named(2)) == [] and history.add_state(rope_at(2.0), 2.0) == []
+    assert history.window().states[:, 0, 0].tolist() == [1.0, 2.0]
+
+
 def test_a_sim_reset_restarts_the_history_at_the_reset_rope():
     history = ObservationHistory(5)
     history.add_state(rope_at(0.0), 0.0)
