@@ -9,7 +9,7 @@ ROS_INSTALL := ros2_ws/install/ropedreamer_ros
 ROS_STAMP := $(ROS_INSTALL)/share/ropedreamer_ros/package.xml
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST PYTHONPATH=$(CURDIR)/$(ROS_INSTALL)/lib/python3.11/site-packages
 
-.PHONY: demo demo-offline test venv ros bench-sim bench-ros benchmark clean
+.PHONY: demo demo-offline test venv ros bench-sim bench-ros benchmark plant-bugs clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -46,6 +46,10 @@ bench-ros: $(ROS_STAMP)
 # RopeDreamer S, its deterministic ablation, GA-Net S and IN-BiLSTM S: one dataset, 15 min each (under 2 h on 2 cores)
 benchmark: $(STAMP)
 	$(VENV)/bin/ropedreamer benchmark --out runs/benchmark --workers 2
+
+# plant one-line bugs in a copy of the tree; each must make the tests named for it fail (not CI, ~5 min)
+plant-bugs: $(STAMP)
+	$(PY) tools/plant_bugs.py
 
 clean:
 	rm -rf demo_out demo_offline .pytest_cache ros2_ws/build ros2_ws/install ros2_ws/log
