@@ -28,6 +28,9 @@ from ropedreamer_core.plans import check_rope_state, parse_action_plan
 from ropedreamer_ros.runner import StartupError, run
 
 QOS_DEPTH = 10
+TRAJECTORY_QOS_DEPTH = 100
+"""Depth of the /rope/state and /rope/executed_action subscriptions: every step of a burst of
+short-rope actions must reach the history (a lost one cuts it)."""
 
 
 class PredictorNode(Node):
@@ -54,8 +57,8 @@ class PredictorNode(Node):
         self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, "/rope/forecast", QOS_DEPTH)
         self.marker_pub = self.create_publisher(MarkerArray, "/rope/forecast/markers", QOS_DEPTH)
-        self.create_subscription(PoseArray, "/rope/state", self.on_state, QOS_DEPTH, raw=True)
-        self.create_subscription(Float64MultiArray, "/rope/executed_action", self.on_executed, QOS_DEPTH, raw=True)
+        self.create_subscription(PoseArray, "/rope/state", self.on_state, TRAJECTORY_QOS_DEPTH, raw=True)
+        self.create_subscription(Float64MultiArray, "/rope/executed_action", self.on_executed, TRAJECTORY_QOS_DEPTH, raw=True)
         self.create_subscription(Float64MultiArray, "/rope/action", self.on_plan, QOS_DEPTH, raw=True)
         self.get_logger().info(f"{checkpoint.name} from {path} ready for ropes of {self.n_points} points")
 

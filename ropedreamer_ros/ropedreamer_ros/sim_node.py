@@ -30,6 +30,10 @@ from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator, SimulationUnsta
 from ropedreamer_ros.runner import StartupError, run, stamp_of
 
 QOS_DEPTH = 10
+TRAJECTORY_QOS_DEPTH = 100
+"""Depth of /rope/state and /rope/executed_action: a short rope executes an action every few
+milliseconds, and a reliable KEEP_LAST writer overwrites samples a slow reader has not taken;
+100 covers a 50-action plan with the republished states in between."""
 
 
 class SimNode(Node):
@@ -52,8 +56,8 @@ class SimNode(Node):
         if grasp >= segments:
             raise StartupError(f"grasp_segment {grasp} is not a segment of a {segments}-segment rope")
         self.sim.grasp(grasp)
-        self.state_pub = self.create_publisher(PoseArray, "/rope/state", QOS_DEPTH)
-        self.executed_pub = self.create_publisher(Float64MultiArray, "/rope/executed_action", QOS_DEPTH)
+        self.state_pub = self.create_publisher(PoseArray, "/rope/state", TRAJECTORY_QOS_DEPTH)
+        self.executed_pub = self.create_publisher(Float64MultiArray, "/rope/executed_action", TRAJECTORY_QOS_DEPTH)
         self.create_subscription(Float64MultiArray, "/rope/action", self.on_plan, QOS_DEPTH, raw=True)
         self.plans: queue.Queue = queue.Queue(maxsize=depth)
         self._lock = threading.Lock()

@@ -61,8 +61,8 @@ class Probe:
         self.rclpy = rclpy
         self.node = rclpy.create_node("probe")
         self.states, self.executed, self.forecasts = [], [], []
-        self.node.create_subscription(PoseArray, "/rope/state", self._on_state, 10, raw=True)
-        self.node.create_subscription(Float64MultiArray, "/rope/executed_action", self._on_executed, 10)
+        self.node.create_subscription(PoseArray, "/rope/state", self._on_state, 100, raw=True)  # a plan's burst: keep every message
+        self.node.create_subscription(Float64MultiArray, "/rope/executed_action", self._on_executed, 100)
         self.node.create_subscription(
             MultiDOFJointTrajectory, "/rope/forecast", lambda b: self.forecasts.append((time.perf_counter(), decode_forecast(b))), 10, raw=True
         )
