@@ -22,12 +22,15 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ropedreamer_core.history import ObservationHistory
-from ropedreamer_core.messages.codec import decode_float64_multiarray, decode_pose_array, encode_forecast
+from ropedreamer_core.messages.codec import decode_executed_action, decode_float64_multiarray, decode_pose_array, encode_forecast
 from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
 from ropedreamer_core.plans import check_rope_state, parse_action_plan
 from ropedreamer_ros.runner import StartupError, run
 
 QOS_DEPTH = 10
+TRAJECTORY_QOS_DEPTH = 100
+"""Depth of the /rope/state and /rope/executed_action subscriptions: every step of a burst of
+short-rope actions must reach the history (a lost one cuts it)."""
 
 
 class PredictorNode(Node):
@@ -54,8 +57,8 @@ class PredictorNode(Node):
         self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, "/rope/forecast", QOS_DEPTH)
         self.marker_pub = self.create_publisher(MarkerArray, "/rope/forecast/markers", QOS_DEPTH)
-        self.create_subscription(PoseArray, "/rope/state", self.on_state, QOS_DEPTH, raw=True)
-        self.create_subscription(Float64MultiArray, "/rope/executed_action", self.on_executed, QOS_DEPTH, raw=True)
+        self.create_subscription(PoseArray, "/rope/state", self.on_state, TRAJECTORY_QOS_DEPTH, raw=True)
+        self.create_subscription(Float64MultiArray, "/rope/executed_action", self.on_executed, TRAJECTORY_QOS_DEPTH, raw=True)
         self.create_subscription(Float64MultiArray, "/rope/action", self.on_plan, QOS_DEPTH, raw=True)
         self.get_logger().info(f"{checkpoint.name} from {path} ready for ropes of {self.n_points} points")
 
@@ -68,18 +71,22 @@ class PredictorNode(Node):
             return
         if not self.history.ready:
             self.get_logger().info("first rope state received: forecasting plans from now on")
-        self.history.add_state(positions, state.stamp)
+        self._log_pairing(self.history.add_state(positions, state.stamp))
         self._current_belief()
 
     def on_executed(self, data: bytes) -> None:
         try:
-            dims, values = decode_float64_multiarray(data)
-            action = parse_action_plan(values, self.n_points, self.max_step_m, dims)
-            if len(action) != 1:
-                raise ValueError(f"an executed action is one row, got {len(action)}")
-            self.history.add_action(action[0])
+            dims, executed = decode_executed_action(data)
+            parse_action_plan(executed.action, self.n_points, self.max_step_m, dims)
         except ValueError as error:
             self.get_logger().warning(f"ignored /rope/executed_action: {error}")
+            return
+        self._log_pairing(self.history.add_action(executed))
+
+    def _log_pairing(self, notes: list[str]) -> None:
+        """What the history could not pair, or where it restarted (a sim reset, a lost message)."""
+        for note in notes:
+            self.get_logger().warning(note)
 
     def on_plan(self, data: bytes) -> None:
         start = time.perf_counter()
