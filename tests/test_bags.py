@@ -127,6 +127,7 @@ def test_bag2data_writes_a_dataset_that_trains(trajectory, tmp_path):
     write_recording(tmp_path / "bag", trajectory.states, trajectory.actions)
     manifest = bags_to_dataset([tmp_path / "bag"], tmp_path / "data", actions_per_trajectory=12)
     assert manifest["replay"]["trajectories"] == 3 and manifest["rope"] == {"n_segments": 10, "link_length_m": 0.01}
+    assert json.loads((tmp_path / "data" / "manifest.json").read_text()) == manifest and "scene" not in manifest["spec"]
     dataset = load_dataset(tmp_path / "data")
     assert np.array_equal(dataset.states[1], trajectory.states[12:25]) and np.array_equal(dataset.actions[2], trajectory.actions[24:36])
     record = train(tmp_path / "data", tmp_path / "run", TrainConfig(model="rssm-tiny", epochs=2, batch_size=2, window=8, pred_horizon=4))

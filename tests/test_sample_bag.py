@@ -56,3 +56,21 @@ def test_sample_bag_replays_into_a_dataset_and_scores(tmp_path, capsys):
     hold = [rmse_mm(states[i], states[i + 1]) for i in starts]
     assert starts == [0, 5] and np.round(step1, 1).tolist() == [15.2, 26.8] and np.round(hold, 1).tolist() == [26.5, 34.0]
     assert result["rmse_mm_mean"][0] == pytest.approx(np.mean(step1), abs=1e-3)
+
+
+def test_the_shipped_model_fine_tunes_on_a_bag_derived_dataset(tmp_path):
+    """``train --init``: the shipped checkpoint onto bag2data output of the sample bag. It starts
+    from the shipped weights, so its first validation loss is far below a fresh model's."""
+    from ropedreamer_core.bags.replay import bags_to_dataset
+    from ropedreamer_core.models.checkpoint import load_checkpoint
+    from ropedreamer_core.pretrained import default_checkpoint
+    from ropedreamer_core.training.trainer import TrainConfig, train
+
+    bags_to_dataset([SAMPLE], tmp_path / "data", actions_per_trajectory=12)
+    shipped = default_checkpoint()
+    name = load_checkpoint(shipped).name
+    config = TrainConfig(model=name, epochs=1, batch_size=4, window=12, pred_horizon=4, lr=1e-5, init=str(shipped))
+    tuned = train(tmp_path / "data", tmp_path / "tuned", config)
+    fresh = train(tmp_path / "data", tmp_path / "fresh", TrainConfig(**{**config.__dict__, "init": ""}))
+    assert tuned["history"][0]["val_loss"] < 0.5 * fresh["history"][0]["val_loss"]
+    assert load_checkpoint(tmp_path / "tuned" / "best.pt").model.config.pred_horizon == 4

@@ -46,15 +46,13 @@ def bags_to_dataset(bags: list[str | os.PathLike], out_dir: str | os.PathLike, a
         raise ValueError("the bags hold ropes of different sizes; convert them separately")
     states, actions = np.stack(states).astype(np.float32), np.stack(actions).astype(np.float32)
     n, n_points = len(states), states.shape[2]
-    rope = {"n_segments": n_points, "link_length_m": link_length_of(states)}
-    spec = {"source": "bags", "bags": [str(b) for b in bags], "actions_per_trajectory": actions_per_trajectory, "seed": seed, "scene": rope}
+    rope = manifest_io.rope_record(n_points, link_length_of(states))
+    spec = {"source": "bags", "bags": [str(b) for b in bags], "actions_per_trajectory": actions_per_trajectory, "seed": seed}
     out = Path(out_dir)
-    manifest_io.prepare_directory(out, spec)
+    manifest_io.prepare_directory(out, spec, rope)
     manifest_io.write_shard(out / manifest_io.shard_name(0), np.arange(n), states, actions, [])
-    manifest = manifest_io.finalize(out, spec, 1, n_points, rope["link_length_m"])
-    manifest["replay"] = {"runs": lengths, "trajectories": n, "dropped_transitions": dropped, "resets": resets, "notes": notes}
-    manifest_io.write_manifest(out, manifest)
-    return manifest
+    replay = {"runs": lengths, "trajectories": n, "dropped_transitions": dropped, "resets": resets, "notes": notes}
+    return manifest_io.finalize(out, spec, 1, rope, extra={"replay": replay})
 
 
 def _forecast_truth(pairs: Transitions, stamp) -> tuple[np.ndarray, np.ndarray] | None:

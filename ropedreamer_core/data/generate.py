@@ -120,7 +120,8 @@ def generate_dataset(
     if workers <= 0:
         raise ValueError(f"workers must be positive, got {workers}")
     out = Path(out_dir)
-    manifest_io.prepare_directory(out, spec.to_dict())
+    rope = manifest_io.rope_record(spec.scene.n_segments, spec.scene.link_length_m)
+    manifest_io.prepare_directory(out, spec.to_dict(), rope)
     todo = [s for s in range(spec.n_shards) if not (out / manifest_io.shard_name(s)).exists()]
     done = spec.n_trajectories - sum(len(spec.shard_range(s)) for s in todo)
     if progress:
@@ -141,4 +142,4 @@ def generate_dataset(
                 if progress:
                     progress(done, spec.n_trajectories)
     log.info("generated %d shards in %.1f s", len(todo), time.perf_counter() - start)
-    return manifest_io.finalize(out, spec.to_dict(), spec.n_shards, spec.scene.n_segments, spec.scene.link_length_m)
+    return manifest_io.finalize(out, spec.to_dict(), spec.n_shards, rope)

@@ -101,19 +101,25 @@ def _versions() -> dict[str, str]:
     return {"ropedreamer": __version__, "mujoco": mujoco.__version__, "numpy": np.__version__}
 
 
-def new_manifest(spec: dict, n_segments: int, link_length_m: float) -> dict:
+def rope_record(n_segments: int, link_length_m: float) -> dict:
+    """The manifest's ``rope`` record."""
+    return {"n_segments": int(n_segments), "link_length_m": float(link_length_m)}
+
+
+def new_manifest(spec: dict, rope: dict) -> dict:
     return {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "versions": _versions(),
-        "rope": {"n_segments": n_segments, "link_length_m": link_length_m},
+        "rope": rope,
         "spec": spec,
         "complete": False,
     }
 
 
-def prepare_directory(directory: Path, spec: dict) -> None:
-    """Create ``directory`` or check that its unfinished/finished dataset has the same ``spec``."""
+def prepare_directory(directory: Path, spec: dict, rope: dict) -> None:
+    """Create ``directory`` for a dataset of ``spec`` on ``rope`` (:func:`rope_record`), or check
+    that its unfinished/finished dataset has the same ``spec``."""
     directory.mkdir(parents=True, exist_ok=True)
     if not os.access(directory, os.W_OK):
         raise PermissionError(f"cannot write to {directory}")
@@ -127,12 +133,12 @@ def prepare_directory(directory: Path, spec: dict) -> None:
                 "use another --out directory"
             )
         return
-    scene = spec["scene"]
-    write_manifest(directory, new_manifest(spec, scene["n_segments"], scene["link_length_m"]))
+    write_manifest(directory, new_manifest(spec, rope))
 
 
-def finalize(directory: Path, spec: dict, n_shards: int, n_segments: int, link_length_m: float) -> dict:
-    """Check every shard is there, gather the discards, write the split and mark complete."""
+def finalize(directory: Path, spec: dict, n_shards: int, rope: dict, extra: dict | None = None) -> dict:
+    """Check every shard is there, gather the discards, write the split and mark complete;
+    ``extra`` adds records of the data's origin (e.g. ``replay`` for bag2data)."""
     names = [shard_name(s) for s in range(n_shards)]
     missing = [n for n in names if not (directory / n).exists()]
     if missing:
@@ -142,7 +148,8 @@ def finalize(directory: Path, spec: dict, n_shards: int, n_segments: int, link_l
         shard = read_shard(directory / name)
         discarded.extend(json.loads(str(shard["discarded"])))
         n_trajectories += len(shard["indices"])
-    manifest = new_manifest(spec, n_segments, link_length_m)
+    manifest = new_manifest(spec, rope)
+    manifest.update(extra or {})
     manifest.update(
         shards=names,
         n_trajectories=n_trajectories,

@@ -24,7 +24,7 @@ import torch
 
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
-from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint, read_checkpoint_dict, save_checkpoint
+from ropedreamer_core.models.checkpoint import Checkpoint, CheckpointError, load_checkpoint, read_checkpoint_dict, save_checkpoint
 from ropedreamer_core.models.frames import mirror_y
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import build_model, model_config
@@ -73,7 +73,8 @@ class TrainConfig:
     train_trajectories: int = 0
     """Train on the first this many trajectories of the training split (0: all; learning curves)."""
     init: str = ""
-    """Start from this checkpoint's weights and normalisation (fine-tuning) instead of from scratch."""
+    """Start from this checkpoint's model, weights and normalisation (fine-tuning) instead of from
+    scratch; this run's objective settings (pred_horizon, loss_space, direction weight) apply."""
     precision: str = "fp32"
     """``fp32``, or ``bf16``: the training forward pass under bfloat16 autocast (about 1.7x the
     windows per second on AMX CPUs; weights, optimizer and validation stay fp32)."""
@@ -217,7 +218,14 @@ def train(
     if dataset.split("val").size == 0 or dataset.split("train").size == 0:
         raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
     overrides = {k: getattr(config, k) for k in ("loss_space", "frame", "direction_loss_weight") if getattr(config, k) is not None}
-    model_cfg = model_config(config.model, dataset.n_segments, dataset.link_length_m, pred_horizon=config.pred_horizon, **overrides)
+    overrides["pred_horizon"] = config.pred_horizon
+    source = _init_checkpoint(config, dataset.n_segments, dataset.link_length_m) if config.init else None
+    if source is not None:  # fine-tuning: the checkpoint's model, with this run's training objective
+        if overrides.get("frame", source.model.config.frame) != source.model.config.frame:
+            raise ValueError(f"--init {config.init} works in the {source.model.config.frame} frame; fine-tuning cannot change it")
+        model_cfg = dataclasses.replace(source.model.config, **overrides)
+    else:
+        model_cfg = model_config(config.model, dataset.n_segments, dataset.link_length_m, **overrides)
     if config.window < model_cfg.min_window:
         raise ValueError(f"{config.model} needs windows of at least {model_cfg.min_window} states for pred_horizon {config.pred_horizon}")
     train_split, val_split = Split.of(dataset, "train"), Split.of(dataset, "val")
@@ -227,8 +235,9 @@ def train(
         train_split = Split(train_split.points[: config.train_trajectories], train_split.actions[: config.train_trajectories])
     torch.manual_seed(config.seed)
     model = build_model(model_cfg)
-    if config.init:
-        io = _initialise_from(config.init, config.model, model)
+    if source is not None:
+        model.load_state_dict(source.model.state_dict())
+        io = ModelIO(model_cfg, source.io.normalizer)
     else:
         io = ModelIO.fit(model_cfg, train_split.points, train_split.actions, config.window)
     train_split, val_split, io, model = train_split.to(dev), val_split.to(dev), io.to(dev), model.to(dev)
@@ -311,21 +320,17 @@ def _budget_spent(history: list[dict], max_minutes: float) -> bool:
     return spent + history[-1].get("epoch_seconds", history[-1]["seconds"]) > 60 * max_minutes
 
 
-def _initialise_from(path: str, name: str, model: torch.nn.Module) -> ModelIO:
-    """Load the weights of checkpoint ``path`` into ``model`` (fine-tuning); returns its ModelIO.
-    Raises ``ValueError`` unless the checkpoint holds the same model for the same rope."""
+def _init_checkpoint(config: TrainConfig, n_segments: int, link_length_m: float) -> Checkpoint:
+    """The checkpoint ``config.init`` to fine-tune from; ``ValueError`` unless it holds
+    ``config.model`` for this rope."""
     try:
-        source = load_checkpoint(path)
+        source = load_checkpoint(config.init)
+        source.check_rope(n_segments, link_length_m)
     except CheckpointError as error:
         raise ValueError(f"--init: {error}") from None
-    if source.name != name:
-        raise ValueError(f"--init {path} holds {source.name}, not {name}")
-    if source.model.config != model.config:
-        ours, theirs = dataclasses.asdict(model.config), dataclasses.asdict(source.model.config)
-        differ = ", ".join(f"{k} {theirs[k]!r} vs {ours[k]!r}" for k in ours if ours[k] != theirs[k])
-        raise ValueError(f"--init {path} was trained with another model config ({differ})")
-    model.load_state_dict(source.model.state_dict())
-    return source.io
+    if source.name != config.model:
+        raise ValueError(f"--init {config.init} holds {source.name}, not {config.model}")
+    return source
 
 
 def _record(config: TrainConfig, state: dict) -> dict:
