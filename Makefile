@@ -34,7 +34,11 @@ demo: $(ROS_STAMP)
 demo-offline: $(STAMP)
 	$(VENV)/bin/ropedreamer demo --out demo_offline
 
+LINTED := ropedreamer_core ropedreamer_ros tests tools
+
 test: $(STAMP)
+	$(VENV)/bin/ruff check $(LINTED)
+	$(VENV)/bin/ruff format --check $(LINTED)
 	$(PY) -m pytest -q
 
 bench-sim: $(STAMP)

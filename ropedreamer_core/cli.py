@@ -86,7 +86,10 @@ def _cmd_dataset_info(args: argparse.Namespace) -> None:
 
     dataset = load_dataset(args.data)
     stats = crossing_statistics(dataset.states, after_step=args.after_step)
-    print(f"{args.data}: {dataset.states.shape[0]} trajectories x {dataset.actions.shape[1]} actions, L={dataset.n_segments}")
+    print(
+        f"{args.data}: {dataset.states.shape[0]} trajectories x "
+        f"{dataset.actions.shape[1]} actions, L={dataset.n_segments}"
+    )
     print(
         f"states after step {args.after_step} with >= 1 crossing: {100 * stats['share_with_crossing']:.1f}% "
         f"(per trajectory: min {100 * stats['per_trajectory_share_min']:.0f}%, "
@@ -104,7 +107,10 @@ def _cmd_bench_sim(args: argparse.Namespace) -> None:
         n_actions=args.actions, seed=args.seed, reference_every=0 if args.no_reference else 1, progress=True
     ).summary()
     print(f"machine: {machine_description()}")
-    print("| wall s/action (median) | wall s/action (mean) | steps/action (median) | ms/step | deviation mm (mean) | deviation mm (max) |")
+    print(
+        "| wall s/action (median) | wall s/action (mean) "
+        "| steps/action (median) | ms/step | deviation mm (mean) | deviation mm (max) |"
+    )
     print("|---|---|---|---|---|---|")
     print(
         f"| {result['wall_s_per_action_median']:.3f} | {result['wall_s_per_action_mean']:.3f} | "
@@ -174,7 +180,10 @@ def _cmd_bench_model(args: argparse.Namespace) -> None:
 
     device = choose_device(args.device)
     dtype = {"auto": fast_dtype(device), "float32": torch.float32, "bfloat16": torch.bfloat16}[args.dtype]
-    print(f"machine: {machine_description()}; device {device}, {str(dtype).replace('torch.', '')}, {torch.get_num_threads()} threads")
+    print(
+        f"machine: {machine_description()}; device {device}, "
+        f"{str(dtype).replace('torch.', '')}, {torch.get_num_threads()} threads"
+    )
     rows = []
     print(
         "| model | parameters | step ms (batch 1, median) | 1024x10 rollout ms: latent only | "
@@ -186,7 +195,8 @@ def _cmd_bench_model(args: argparse.Namespace) -> None:
         rows.append({"model": name, **r})
         cell = lambda key, digits: f"{r[key]:.{digits}f}" if key in r else "-"  # noqa: E731
         print(
-            f"| {name} | {r['parameters'] / 1e6:.2f}M | {r['step_ms_batch1']:.2f} | {cell('rollout_latent_ms', 1)} | {r['rollout_ms']:.1f} | "
+            f"| {name} | {r['parameters'] / 1e6:.2f}M | {r['step_ms_batch1']:.2f} | "
+            f"{cell('rollout_latent_ms', 1)} | {r['rollout_ms']:.1f} | "
             f"{r['rollout_points_ms']:.1f} | {cell('train_windows_per_s', 1)} |"
         )
     if args.json:
@@ -195,13 +205,22 @@ def _cmd_bench_model(args: argparse.Namespace) -> None:
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
     from ropedreamer_core.evaluation.report import evaluate
-
     from ropedreamer_core.pretrained import default_checkpoint
 
     checkpoints = args.checkpoints or [str(default_checkpoint())]
-    report = evaluate(args.data, checkpoints, args.out, max_rollouts=args.rollouts, split=args.split, progress=progress_bar("evaluate", "model"))
+    report = evaluate(
+        args.data,
+        checkpoints,
+        args.out,
+        max_rollouts=args.rollouts,
+        split=args.split,
+        progress=progress_bar("evaluate", "model"),
+    )
     if report["rollouts"] < args.rollouts:
-        print(f"note: the {args.split} split holds {report['rollouts']} rollouts, fewer than the {args.rollouts} asked for")
+        print(
+            f"note: the {args.split} split holds {report['rollouts']} rollouts, "
+            f"fewer than the {args.rollouts} asked for"
+        )
     print((Path(args.out) / "report.md").read_text(), end="")
     print(f"report.json, report.md and figures in {args.out}")
 
@@ -211,13 +230,19 @@ def _cmd_benchmark(args: argparse.Namespace) -> None:
 
     from ropedreamer_core.pipelines.benchmark import SCALES, run_benchmark
 
-    overrides = {k: v for k, v in (("trajectories", args.trajectories), ("epochs", args.epochs), ("minutes", args.minutes)) if v is not None}
+    overrides = {
+        k: v
+        for k, v in (("trajectories", args.trajectories), ("epochs", args.epochs), ("minutes", args.minutes))
+        if v is not None
+    }
     if args.models:
         overrides["models"] = tuple(args.models)
     config = dataclasses.replace(SCALES[args.scale], **overrides)
     summary = run_benchmark(config, args.out, data_dir=args.data, workers=args.workers)
     print((Path(args.out) / "benchmark.md").read_text(), end="")
-    print(f"benchmark.json, benchmark.md, runs/ and report/ (figures) in {args.out}; {summary['rollouts']} test rollouts")
+    print(
+        f"benchmark.json, benchmark.md, runs/ and report/ (figures) in {args.out}; {summary['rollouts']} test rollouts"
+    )
 
 
 def _cmd_bag2data(args: argparse.Namespace) -> None:
@@ -229,7 +254,8 @@ def _cmd_bag2data(args: argparse.Namespace) -> None:
         print(f"note: {note}")
     print(
         f"wrote {replay['trajectories']} trajectories x {args.actions_per_trajectory} actions to {args.out} "
-        f"from runs of {replay['runs']} paired transitions ({replay['dropped_transitions']} dropped, {replay['resets']} sim resets)"
+        f"from runs of {replay['runs']} paired transitions "
+        f"({replay['dropped_transitions']} dropped, {replay['resets']} sim resets)"
     )
 
 
@@ -244,7 +270,9 @@ def _cmd_score_bag(args: argparse.Namespace) -> None:
     print("| step | " + " | ".join(str(s) for s in steps) + " |")
     print("|---|" + "---|" * len(steps))
     print("| RMSE [mm] | " + " | ".join(f"{result['rmse_mm_mean'][s - 1]:.1f}" for s in steps) + " |")
-    print("| topology accuracy | " + " | ".join(f"{100 * result['topology_accuracy'][s - 1]:.0f}%" for s in steps) + " |")
+    print(
+        "| topology accuracy | " + " | ".join(f"{100 * result['topology_accuracy'][s - 1]:.0f}%" for s in steps) + " |"
+    )
     print(f"score.json and figures in {args.out}")
 
 
@@ -287,24 +315,76 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a model on a dataset (re-run the same command to resume)")
     p.add_argument("--data", required=True, help="dataset directory (from generate)")
-    p.add_argument("--model", default="rssm-s", choices=MODEL_NAMES, metavar="MODEL", help=f"one of {', '.join(MODEL_NAMES)} (default rssm-s)")
+    p.add_argument(
+        "--model",
+        default="rssm-s",
+        choices=MODEL_NAMES,
+        metavar="MODEL",
+        help=f"one of {', '.join(MODEL_NAMES)} (default rssm-s)",
+    )
     p.add_argument("--out", required=True, help="run directory: best.pt, last.pt, metrics.csv")
-    p.add_argument("--preset", choices=("paper", "fit"), default="paper", help="training recipe: paper (default: the paper's settings) or fit (lr 3e-4 with warm-up and cosine decay, batch 64, mirror augmentation, bf16); the flags below override it")
+    p.add_argument(
+        "--preset",
+        choices=("paper", "fit"),
+        default="paper",
+        help=(
+            "training recipe: paper (default: the paper's settings) or fit (lr 3e-4 with warm-up and cosine decay, "
+            "batch 64, mirror augmentation, bf16); the flags below override it"
+        ),
+    )
     p.add_argument("--epochs", type=_positive_int, help="at most this many epochs (default 200)")
     p.add_argument("--batch-size", type=_positive_int, help="windows per batch (paper 32)")
     p.add_argument("--lr", type=_positive_float, help="Adam learning rate (paper 1e-4)")
-    p.add_argument("--lr-schedule", choices=("constant", "cosine"), help="constant (paper) or cosine: warm-up, then decay to lr/10")
+    p.add_argument(
+        "--lr-schedule", choices=("constant", "cosine"), help="constant (paper) or cosine: warm-up, then decay to lr/10"
+    )
     p.add_argument("--warmup-steps", type=int, help="batches of linear warm-up of the cosine schedule")
     p.add_argument("--window", type=_positive_int, help="states per training window (default 24)")
     p.add_argument("--pred-horizon", type=_positive_int, help="open-loop steps of the pred loss (default 8)")
-    p.add_argument("--loss-space", choices=("state", "positions"), help="errors of rope points after forward kinematics (positions, the models' default) or of the state vector (state)")
-    p.add_argument("--direction-loss-weight", type=float, help="weight of the link-direction term beside the positions loss (the model's default otherwise)")
-    p.add_argument("--frame", choices=("canonical", "local", "world"), help="windows relative to their first state: translated and rotated (canonical, the models' default), translated (local), or as recorded (world)")
-    p.add_argument("--mirror", action=argparse.BooleanOptionalAction, default=None, help="mirror augmentation y -> -y of half the windows (preset fit: on)")
-    p.add_argument("--train-trajectories", type=int, help="train on the first N trajectories of the training split (learning curves; default all)")
-    p.add_argument("--init", help="start from this checkpoint (same model) instead of from scratch: fine-tuning, e.g. on bag2data output")
-    p.add_argument("--precision", choices=("fp32", "bf16"), help="fp32 (paper) or bf16 autocast of the training forward pass (preset fit)")
-    p.add_argument("--patience", type=_positive_int, help="early stopping after this many epochs without gain (default 10)")
+    p.add_argument(
+        "--loss-space",
+        choices=("state", "positions"),
+        help=(
+            "errors of rope points after forward kinematics (positions, the models' default) "
+            "or of the state vector (state)"
+        ),
+    )
+    p.add_argument(
+        "--direction-loss-weight",
+        type=float,
+        help="weight of the link-direction term beside the positions loss (the model's default otherwise)",
+    )
+    p.add_argument(
+        "--frame",
+        choices=("canonical", "local", "world"),
+        help=(
+            "windows relative to their first state: translated and rotated (canonical, the models' default), "
+            "translated (local), or as recorded (world)"
+        ),
+    )
+    p.add_argument(
+        "--mirror",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="mirror augmentation y -> -y of half the windows (preset fit: on)",
+    )
+    p.add_argument(
+        "--train-trajectories",
+        type=int,
+        help="train on the first N trajectories of the training split (learning curves; default all)",
+    )
+    p.add_argument(
+        "--init",
+        help="start from this checkpoint (same model) instead of from scratch: fine-tuning, e.g. on bag2data output",
+    )
+    p.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        help="fp32 (paper) or bf16 autocast of the training forward pass (preset fit)",
+    )
+    p.add_argument(
+        "--patience", type=_positive_int, help="early stopping after this many epochs without gain (default 10)"
+    )
     p.add_argument("--max-batches", type=int, help="cap batches per epoch (default 0: no cap)")
     p.add_argument("--max-minutes", type=float, help="wall-clock budget of the run in minutes (default 0: none)")
     p.add_argument("--seed", type=int)
@@ -312,14 +392,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("params", help="parameter counts of the model sizes beside the paper's")
-    p.add_argument("--models", nargs="+", default=[n for n in MODEL_NAMES if "tiny" not in n and "-det-" not in n], choices=MODEL_NAMES, metavar="MODEL")
+    p.add_argument(
+        "--models",
+        nargs="+",
+        default=[n for n in MODEL_NAMES if "tiny" not in n and "-det-" not in n],
+        choices=MODEL_NAMES,
+        metavar="MODEL",
+    )
     p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
     p.set_defaults(func=_cmd_params)
 
     p = sub.add_parser("bench-model", help="inference latency, batched rollout and training speed per model size")
     p.add_argument("--models", nargs="+", default=["rssm-s", "rssm-m", "rssm-l"], choices=MODEL_NAMES, metavar="MODEL")
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
-    p.add_argument("--dtype", choices=("auto", "float32", "bfloat16"), default="auto", help="auto: bf16 on CUDA or AMX CPUs, else float32")
+    p.add_argument(
+        "--dtype",
+        choices=("auto", "float32", "bfloat16"),
+        default="auto",
+        help="auto: bf16 on CUDA or AMX CPUs, else float32",
+    )
     p.add_argument("--repeats", type=_positive_int, default=200, help="timed batch-1 steps (default 200)")
     p.add_argument("--no-train", action="store_true", help="skip the training-speed column")
     p.add_argument("--json", help="also write the figures to this JSON file")
@@ -327,27 +418,50 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="open-loop forecasts (5 warm-up, 50 steps) of checkpoints on a dataset split")
     p.add_argument("--data", required=True, help="dataset directory")
-    p.add_argument("--checkpoints", nargs="+", help="checkpoint files (best.pt of each run; default: the shipped checkpoint)")
+    p.add_argument(
+        "--checkpoints", nargs="+", help="checkpoint files (best.pt of each run; default: the shipped checkpoint)"
+    )
     p.add_argument("--out", required=True, help="report directory")
     p.add_argument("--rollouts", type=_positive_int, default=500, help="at most this many rollouts (default 500)")
     p.add_argument("--split", choices=("train", "val", "test"), default="test")
     p.set_defaults(func=_cmd_evaluate)
 
-    p = sub.add_parser("benchmark", help="one dataset, RopeDreamer and the baselines trained with the same budget, one report")
+    p = sub.add_parser(
+        "benchmark", help="one dataset, RopeDreamer and the baselines trained with the same budget, one report"
+    )
     p.add_argument("--out", required=True, help="benchmark directory (re-run the same command to resume)")
-    p.add_argument("--scale", choices=("cpu", "paper"), default="cpu", help="cpu (default: 200 trajectories, 15 min per model, S sizes; under 2 h on 2 cores) or paper (10000 trajectories, 200 epochs, every size; for a GPU)")
+    p.add_argument(
+        "--scale",
+        choices=("cpu", "paper"),
+        default="cpu",
+        help=(
+            "cpu (default: 200 trajectories, 15 min per model, S sizes; under 2 h on 2 cores) "
+            "or paper (10000 trajectories, 200 epochs, every size; for a GPU)"
+        ),
+    )
     p.add_argument("--trajectories", type=_positive_int, help="dataset size N (overrides the scale)")
     p.add_argument("--epochs", type=_positive_int, help="epoch cap per model (overrides the scale)")
-    p.add_argument("--minutes", type=float, help="wall-clock budget per model in minutes, 0 for none (overrides the scale)")
-    p.add_argument("--models", nargs="+", choices=MODEL_NAMES, metavar="MODEL", help="models to compare (overrides the scale)")
+    p.add_argument(
+        "--minutes", type=float, help="wall-clock budget per model in minutes, 0 for none (overrides the scale)"
+    )
+    p.add_argument(
+        "--models", nargs="+", choices=MODEL_NAMES, metavar="MODEL", help="models to compare (overrides the scale)"
+    )
     p.add_argument("--data", help="dataset directory to use or generate (default OUT/data)")
     p.add_argument("--workers", type=_positive_int, default=2, help="simulation worker processes (default 2)")
     p.set_defaults(func=_cmd_benchmark)
 
     p = sub.add_parser("bag2data", help="turn recorded bags into a dataset (the generator's format)")
-    p.add_argument("bags", nargs="+", help="bag directories (or .mcap files) with /rope/state and /rope/executed_action")
+    p.add_argument(
+        "bags", nargs="+", help="bag directories (or .mcap files) with /rope/state and /rope/executed_action"
+    )
     p.add_argument("--out", required=True, help="output dataset directory")
-    p.add_argument("--actions-per-trajectory", type=_positive_int, default=20, help="cut runs into trajectories of this many actions (default 20)")
+    p.add_argument(
+        "--actions-per-trajectory",
+        type=_positive_int,
+        default=20,
+        help="cut runs into trajectories of this many actions (default 20)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the train/val/test split")
     p.set_defaults(func=_cmd_bag2data)
 
@@ -356,9 +470,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="directory for score.json and figures")
     p.set_defaults(func=_cmd_score_bag)
 
-    p = sub.add_parser("demo", help="the offline demo: simulate a few trajectories, train a tiny model, evaluate it (what `make demo-offline` runs)")
+    p = sub.add_parser(
+        "demo",
+        help=(
+            "the offline demo: simulate a few trajectories, train a tiny model, "
+            "evaluate it (what `make demo-offline` runs)"
+        ),
+    )
     p.add_argument("--out", default="demo_offline", help="output directory (default demo_offline)")
-    p.add_argument("--trajectories", type=_positive_int, default=10, help="trajectories to simulate (default 10, at least 3)")
+    p.add_argument(
+        "--trajectories", type=_positive_int, default=10, help="trajectories to simulate (default 10, at least 3)"
+    )
     p.add_argument("--workers", type=_positive_int, default=2)
     p.set_defaults(func=_cmd_demo)
     return parser
@@ -367,7 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
+    )
     try:
         args.func(args)
     except (CliError, ValueError, OSError, RuntimeError, KeyError) as error:

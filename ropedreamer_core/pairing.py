@@ -104,9 +104,15 @@ class Pairing:
         """A rope state ``(L, 3)`` [m] with its stamp."""
         positions = np.asarray(positions, dtype=np.float64)
         if self._last is None or positions.shape != self._last.shape:
-            reason = "first state" if self._last is None else f"the rope changed from {len(self._last)} to {len(positions)} points"
+            reason = (
+                "first state"
+                if self._last is None
+                else f"the rope changed from {len(self._last)} to {len(positions)} points"
+            )
             events = self._drop_waiting(f"{reason}: ") if self._last is not None else []
-            self._actions = [a for a in self._actions if a.result is None or a.result != stamp]  # the run starts at their state
+            self._actions = [
+                a for a in self._actions if a.result is None or a.result != stamp
+            ]  # the run starts at their state
             return events + [self._start(positions, stamp, reason)]
         if np.array_equal(positions, self._last):
             self._stamps = (self._stamps[0], stamp)
@@ -146,29 +152,45 @@ class Pairing:
         self._last, self._stamps = positions, (stamp, stamp)
         return Step(positions, stamp, action)
 
-    def _take(self, change: tuple[np.ndarray, object], executed: ExecutedAction) -> tuple[list[Event], list[tuple[np.ndarray, object]]]:
+    def _take(
+        self, change: tuple[np.ndarray, object], executed: ExecutedAction
+    ) -> tuple[list[Event], list[tuple[np.ndarray, object]]]:
         """Remove ``change`` and ``executed`` from the waiting lists, with whatever waited longer
         on their topics (it can no longer be paired); returns its drops and the older changes."""
         i = next((k for k, c in enumerate(self._changes) if c is change), len(self._changes))
         older_changes, self._changes = self._changes[:i], self._changes[i + 1 :]
         j = next((k for k, a in enumerate(self._actions) if a is executed), len(self._actions))
         older_actions, self._actions = self._actions[:j], self._actions[j + 1 :]
-        drops: list[Event] = [Dropped(f"state {_stamp_text(s)}: no executed action explains this change") for _, s in older_changes]
-        drops += [Dropped(f"executed action {a.action.tolist()}: the state it produced was never received") for a in older_actions]
+        drops: list[Event] = [
+            Dropped(f"state {_stamp_text(s)}: no executed action explains this change") for _, s in older_changes
+        ]
+        drops += [
+            Dropped(f"executed action {a.action.tolist()}: the state it produced was never received")
+            for a in older_actions
+        ]
         return drops, older_changes
 
     def _pair_named(self, executed: ExecutedAction, change: tuple[np.ndarray, object]) -> list[Event]:
         events, older_changes = self._take(change, executed)
         positions, stamp = change
         if executed.reset:
-            return events + [self._start(positions, stamp, f"sim reset after the unstable action {executed.action.tolist()}", reset=True)]
+            return events + [
+                self._start(
+                    positions, stamp, f"sim reset after the unstable action {executed.action.tolist()}", reset=True
+                )
+            ]
         if executed.source in self._stamps:
             return events + [self._step(positions, stamp, executed.action)]
         source = next((c for c in older_changes if c[1] == executed.source), None)
         if source is not None:
             events.append(self._start(*source, f"messages lost before state {_stamp_text(source[1])}"))
             return events + [self._step(positions, stamp, executed.action)]
-        events.append(Dropped(f"executed action {executed.action.tolist()}: its start state {_stamp_text(executed.source)} was never received"))
+        events.append(
+            Dropped(
+                f"executed action {executed.action.tolist()}: "
+                f"its start state {_stamp_text(executed.source)} was never received"
+            )
+        )
         return events + [self._start(positions, stamp, f"messages lost before state {_stamp_text(stamp)}")]
 
     def _pair_by_motion(self, arrived_action: ExecutedAction | None) -> list[Event]:
@@ -179,14 +201,22 @@ class Pairing:
         while self._changes:
             positions, stamp = self._changes[0]
             unnamed = [a for a in self._actions if a.result is None]
-            fits = next((a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M), None)
+            fits = next(
+                (a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M),
+                None,
+            )
             if fits is not None:
                 dropped, _ = self._take(self._changes[0], fits)
                 events += dropped + [self._step(positions, stamp, fits.action)]
             elif any(a is arrived_action for a in self._actions):
                 miss = held_point_miss_m(self._last, positions, arrived_action.action)
                 self._changes.pop(0)
-                events.append(Dropped(f"state {_stamp_text(stamp)}: no executed action explains this change (the next one misses it by {1e3 * miss:.1f} mm)"))
+                events.append(
+                    Dropped(
+                        f"state {_stamp_text(stamp)}: no executed action explains this change "
+                        f"(the next one misses it by {1e3 * miss:.1f} mm)"
+                    )
+                )
                 events.append(self._start(positions, stamp, f"unexplained change at state {_stamp_text(stamp)}"))
             else:
                 break
@@ -195,13 +225,23 @@ class Pairing:
     def _trim(self) -> list[Event]:
         events: list[Event] = []
         while len(self._changes) > MAX_WAITING:
-            events.append(Dropped(f"state {_stamp_text(self._changes.pop(0)[1])}: no executed action came for this change"))
+            events.append(
+                Dropped(f"state {_stamp_text(self._changes.pop(0)[1])}: no executed action came for this change")
+            )
         while len(self._actions) > MAX_WAITING:
-            events.append(Dropped(f"executed action {self._actions.pop(0).action.tolist()}: the state it produced never came"))
+            events.append(
+                Dropped(f"executed action {self._actions.pop(0).action.tolist()}: the state it produced never came")
+            )
         return events
 
     def _drop_waiting(self, prefix: str) -> list[Event]:
-        events: list[Event] = [Dropped(f"{prefix}state {_stamp_text(s)}: no executed action explains this change") for _, s in self._changes]
-        events += [Dropped(f"{prefix}executed action {a.action.tolist()}: the state it produced was not received") for a in self._actions]
+        events: list[Event] = [
+            Dropped(f"{prefix}state {_stamp_text(s)}: no executed action explains this change")
+            for _, s in self._changes
+        ]
+        events += [
+            Dropped(f"{prefix}executed action {a.action.tolist()}: the state it produced was not received")
+            for a in self._actions
+        ]
         self._changes, self._actions = [], []
         return events

@@ -22,7 +22,9 @@ def parse_action_plan(values: np.ndarray, n_segments: int, max_step_m: float, di
     if values.size % 3:
         raise ValueError(f"an action plan is rows [segment, dx, dy]: got {values.size} values, not a multiple of 3")
     if dims and len(dims) >= 2 and (dims[0][1] * dims[1][1] != values.size or dims[1][1] != 3):
-        raise ValueError(f"layout says {dims[0][1]} x {dims[1][1]} but the plan holds {values.size} values in rows of 3")
+        raise ValueError(
+            f"layout says {dims[0][1]} x {dims[1][1]} but the plan holds {values.size} values in rows of 3"
+        )
     plan = values.reshape(-1, 3)
     if not np.isfinite(plan).all():
         row = int(np.argwhere(~np.isfinite(plan))[0, 0])
@@ -35,7 +37,9 @@ def parse_action_plan(values: np.ndarray, n_segments: int, max_step_m: float, di
     step = np.hypot(plan[:, 1], plan[:, 2])
     if (step > max_step_m).any():
         row = int(np.argmax(step))
-        raise ValueError(f"action {row}: displacement {1e3 * step[row]:.0f} mm exceeds the limit of {1e3 * max_step_m:.0f} mm")
+        raise ValueError(
+            f"action {row}: displacement {1e3 * step[row]:.0f} mm exceeds the limit of {1e3 * max_step_m:.0f} mm"
+        )
     return plan
 
 
@@ -51,6 +55,7 @@ def check_rope_state(positions: np.ndarray, n_points: int, link_length_m: float,
     worst = int(np.argmax(np.abs(links / link_length_m - 1.0))) if links.size else 0
     if links.size and abs(links[worst] / link_length_m - 1.0) > tolerance:
         raise ValueError(
-            f"link {worst} is {1e3 * links[worst]:.1f} mm long, not {1e3 * link_length_m:g} mm (+-{100 * tolerance:.0f}%)"
+            f"link {worst} is {1e3 * links[worst]:.1f} mm long, "
+            f"not {1e3 * link_length_m:g} mm (+-{100 * tolerance:.0f}%)"
         )
     return positions

@@ -54,9 +54,13 @@ def plot_training_curves(history: Sequence[dict], path: str | os.PathLike, title
         axes[0].plot(epochs, [row[f"{split}_loss"] for row in history], style, color="k", label=f"{split} loss")
         for part, color in (("recon", "tab:blue"), ("pred", "tab:red"), ("kl", "tab:green")):
             if f"{split}_{part}" in history[0]:  # the one-step baselines have only pred
-                axes[1].plot(epochs, [row[f"{split}_{part}"] for row in history], style, color=color, label=f"{split} {part}")
+                axes[1].plot(
+                    epochs, [row[f"{split}_{part}"] for row in history], style, color=color, label=f"{split} {part}"
+                )
     best = min(history, key=lambda row: row["val_loss"])
-    axes[0].plot(best["epoch"], best["val_loss"], "o", mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})")
+    axes[0].plot(
+        best["epoch"], best["val_loss"], "o", mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})"
+    )
     for ax in axes:
         ax.set_yscale("log")
         ax.set_xlabel("epoch")
@@ -143,7 +147,13 @@ def plot_latency_bars(latencies_ms: dict[str, float], path: str | os.PathLike, t
     fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(names), 4))
     bars = ax.bar(range(len(names)), [latencies_ms[n] for n in names], color="tab:gray")
     for bar, name in zip(bars, names):
-        ax.annotate(f"{latencies_ms[name]:.2f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()), ha="center", va="bottom", fontsize=8)
+        ax.annotate(
+            f"{latencies_ms[name]:.2f}",
+            (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+            ha="center",
+            va="bottom",
+            fontsize=8,
+        )
     ax.set_xticks(range(len(names)), names, rotation=20, ha="right", fontsize=8)
     ax.set_yscale("log")
     ax.set_ylim(min(latencies_ms.values()) / 4, max(latencies_ms.values()) * 2)

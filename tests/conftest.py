@@ -23,7 +23,9 @@ def _generate_small(tmp_path_factory, name: str, n_trajectories: int, n_actions:
     from ropedreamer_core.sim import RopeSceneConfig
 
     out = tmp_path_factory.mktemp(name)
-    spec = GenerationSpec(n_trajectories, n_actions, seed, shard_size=n_trajectories, scene=RopeSceneConfig(n_segments=10))
+    spec = GenerationSpec(
+        n_trajectories, n_actions, seed, shard_size=n_trajectories, scene=RopeSceneConfig(n_segments=10)
+    )
     generate_dataset(spec, out)
     return out
 

@@ -15,7 +15,13 @@ from ropedreamer_core.bags.writer import BagWriter
 from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
 from ropedreamer_core.history import ObservationHistory
-from ropedreamer_core.messages.codec import Stamp, encode_action_plan, encode_executed_action, encode_forecast, encode_pose_array
+from ropedreamer_core.messages.codec import (
+    Stamp,
+    encode_action_plan,
+    encode_executed_action,
+    encode_forecast,
+    encode_pose_array,
+)
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator
 from ropedreamer_core.sim.protocol import run_trajectory, sample_trajectory_plan
 from ropedreamer_core.training.trainer import TrainConfig, train
@@ -31,8 +37,19 @@ def trajectory():
 
 
 def write_recording(
-    path, states, actions, *, spacing_ms=100.0, state_lag_ms=1.0, named=True, lose_action=(), lose_state=(), reset_at=None,
-    forecast_from=None, forecast=None, repeats=2,
+    path,
+    states,
+    actions,
+    *,
+    spacing_ms=100.0,
+    state_lag_ms=1.0,
+    named=True,
+    lose_action=(),
+    lose_state=(),
+    reset_at=None,
+    forecast_from=None,
+    forecast=None,
+    repeats=2,
 ):
     """What the recorder writes when the sim executes an action every ``spacing_ms``: executed
     action k, then ``state_lag_ms`` later (earlier when negative: the other subscription was
@@ -42,7 +59,9 @@ def write_recording(
     (every copy) in ``lose_state`` are missing; action ``reset_at`` is marked as a sim reset."""
     spacing, lag = int(spacing_ms * MS), int(state_lag_ms * MS)
     t0 = 1000 * MS
-    messages = [(t0 - (3 - i) * 100 * MS, "/rope/state", encode_pose_array(states[0], stamp=Stamp(100, 0))) for i in range(3)]
+    messages = [
+        (t0 - (3 - i) * 100 * MS, "/rope/state", encode_pose_array(states[0], stamp=Stamp(100, 0))) for i in range(3)
+    ]
     for k, action in enumerate(actions):
         t = t0 + k * spacing
         if forecast_from == k:
@@ -79,18 +98,40 @@ def test_recorded_bag_opens_with_rosbags_and_pairs_back_exactly(trajectory, tmp_
 
 # actions 1-5 ms apart (one action of a short rope takes 1.8-3.7 ms); the state of an action
 # delivered before or after it, by up to more than the spacing (then after the next action)
-FAST = [(1.0, 0.5), (1.0, -0.5), (1.8, 1.5), (1.8, -1.5), (2.0, 3.0), (2.0, -3.0), (3.7, 0.1), (3.7, -0.1), (5.0, 4.9), (5.0, -4.9)]
+FAST = [
+    (1.0, 0.5),
+    (1.0, -0.5),
+    (1.8, 1.5),
+    (1.8, -1.5),
+    (2.0, 3.0),
+    (2.0, -3.0),
+    (3.7, 0.1),
+    (3.7, -0.1),
+    (5.0, 4.9),
+    (5.0, -4.9),
+]
 
 
 @pytest.mark.parametrize("named", [True, False], ids=["named", "unnamed"])
 @pytest.mark.parametrize(("spacing_ms", "state_lag_ms"), FAST)
-def test_actions_milliseconds_apart_pair_exactly_in_either_delivery_order(trajectory, tmp_path, named, spacing_ms, state_lag_ms):
-    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=spacing_ms, state_lag_ms=state_lag_ms, named=named)
+def test_actions_milliseconds_apart_pair_exactly_in_either_delivery_order(
+    trajectory, tmp_path, named, spacing_ms, state_lag_ms
+):
+    write_recording(
+        tmp_path / "bag",
+        trajectory.states,
+        trajectory.actions,
+        spacing_ms=spacing_ms,
+        state_lag_ms=state_lag_ms,
+        named=named,
+    )
     bag = read_rope_bag(tmp_path / "bag")
     pairs = pair_transitions(bag)
     assert_one_exact_run(pairs, trajectory)
     history = ObservationHistory(len(trajectory.states))  # online, the same rule
-    for _, kind, item in sorted([(t, 0, (p, s)) for t, s, p in bag.states] + [(t, 1, a) for t, a in bag.executed], key=lambda m: m[:2]):
+    for _, kind, item in sorted(
+        [(t, 0, (p, s)) for t, s, p in bag.states] + [(t, 1, a) for t, a in bag.executed], key=lambda m: m[:2]
+    ):
         assert (history.add_state(*item) if kind == 0 else history.add_action(item)) == []
     window = history.window()
     assert np.array_equal(window.states, trajectory.states) and np.array_equal(window.actions, trajectory.actions)
@@ -99,7 +140,15 @@ def test_actions_milliseconds_apart_pair_exactly_in_either_delivery_order(trajec
 @pytest.mark.parametrize("named", [True, False], ids=["named", "unnamed"])
 @pytest.mark.parametrize("state_lag_ms", [1.5, -1.5])
 def test_a_lost_action_cuts_the_run_and_is_never_mispaired(trajectory, tmp_path, named, state_lag_ms):
-    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=2.0, state_lag_ms=state_lag_ms, named=named, lose_action={10})
+    write_recording(
+        tmp_path / "bag",
+        trajectory.states,
+        trajectory.actions,
+        spacing_ms=2.0,
+        state_lag_ms=state_lag_ms,
+        named=named,
+        lose_action={10},
+    )
     pairs = pair_transitions(read_rope_bag(tmp_path / "bag"))
     assert pairs.dropped == 1 and [len(a) for _, a, _ in pairs.runs] == [10, 29]
     assert np.array_equal(pairs.runs[1][0], trajectory.states[11:])
@@ -109,17 +158,28 @@ def test_a_lost_action_cuts_the_run_and_is_never_mispaired(trajectory, tmp_path,
 
 @pytest.mark.parametrize("state_lag_ms", [1.5, -1.5])
 def test_a_lost_state_drops_both_actions_around_it(trajectory, tmp_path, state_lag_ms):
-    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=2.0, state_lag_ms=state_lag_ms, lose_state={11})
+    write_recording(
+        tmp_path / "bag",
+        trajectory.states,
+        trajectory.actions,
+        spacing_ms=2.0,
+        state_lag_ms=state_lag_ms,
+        lose_state={11},
+    )
     pairs = pair_transitions(read_rope_bag(tmp_path / "bag"))
     assert pairs.dropped == 2 and [len(a) for _, a, _ in pairs.runs] == [10, 28]
-    assert np.array_equal(pairs.runs[1][0], trajectory.states[12:]) and np.array_equal(pairs.runs[1][1], trajectory.actions[12:])
+    assert np.array_equal(pairs.runs[1][0], trajectory.states[12:]) and np.array_equal(
+        pairs.runs[1][1], trajectory.actions[12:]
+    )
 
 
 def test_a_sim_reset_cuts_the_run_and_is_no_transition(trajectory, tmp_path):
     write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, spacing_ms=2.0, reset_at=15)
     pairs = pair_transitions(read_rope_bag(tmp_path / "bag"))
     assert pairs.resets == 1 and pairs.dropped == 0 and [len(a) for _, a, _ in pairs.runs] == [15, 24]
-    assert np.array_equal(pairs.runs[1][0], trajectory.states[16:]) and np.array_equal(pairs.runs[0][1], trajectory.actions[:15])
+    assert np.array_equal(pairs.runs[1][0], trajectory.states[16:]) and np.array_equal(
+        pairs.runs[0][1], trajectory.actions[:15]
+    )
     assert any("sim reset after the unstable action" in line for line in pairs.report)
 
 
@@ -129,8 +189,14 @@ def test_bag2data_writes_a_dataset_that_trains(trajectory, tmp_path):
     assert manifest["replay"]["trajectories"] == 3 and manifest["rope"] == {"n_segments": 10, "link_length_m": 0.01}
     assert json.loads((tmp_path / "data" / "manifest.json").read_text()) == manifest and "scene" not in manifest["spec"]
     dataset = load_dataset(tmp_path / "data")
-    assert np.array_equal(dataset.states[1], trajectory.states[12:25]) and np.array_equal(dataset.actions[2], trajectory.actions[24:36])
-    record = train(tmp_path / "data", tmp_path / "run", TrainConfig(model="rssm-tiny", epochs=2, batch_size=2, window=8, pred_horizon=4))
+    assert np.array_equal(dataset.states[1], trajectory.states[12:25]) and np.array_equal(
+        dataset.actions[2], trajectory.actions[24:36]
+    )
+    record = train(
+        tmp_path / "data",
+        tmp_path / "run",
+        TrainConfig(model="rssm-tiny", epochs=2, batch_size=2, window=8, pred_horizon=4),
+    )
     assert record["epoch"] == 2 and np.isfinite(record["best_val"])
     with pytest.raises(ValueError, match="no run of 50 consecutive transitions"):
         bags_to_dataset([tmp_path / "bag"], tmp_path / "data50", actions_per_trajectory=50)
@@ -150,9 +216,13 @@ def test_score_bag_compares_a_forecast_with_what_followed(trajectory, tmp_path, 
 
 def test_score_bag_stops_a_forecast_at_a_sim_reset(trajectory, tmp_path):
     forecast = trajectory.states[21:31].astype(np.float64) + [0.002, 0.0, 0.0]
-    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, forecast_from=20, forecast=forecast, reset_at=24)
+    write_recording(
+        tmp_path / "bag", trajectory.states, trajectory.actions, forecast_from=20, forecast=forecast, reset_at=24
+    )
     result = score_bag(tmp_path / "bag", tmp_path / "score")
-    assert result["resets"] == 1 and result["scored_per_step"] == [1] * 4 + [0] * 6  # states 21..24, then the reset rope
+    assert (
+        result["resets"] == 1 and result["scored_per_step"] == [1] * 4 + [0] * 6
+    )  # states 21..24, then the reset rope
     assert np.allclose(result["rmse_mm_mean"][:4], 2.0, atol=1e-3)
     assert any("only 4 of its 10 steps" in note for note in result["notes"])
 

@@ -10,7 +10,19 @@ from ropedreamer_core.pipelines.benchmark import SCALES
 
 def test_benchmark_trains_and_reports_every_model(long_dataset_dir, tmp_path, capsys):
     out = tmp_path / "bench"
-    args = ["benchmark", "--out", str(out), "--data", str(long_dataset_dir), "--epochs", "2", "--models", "rssm-tiny", "ganet-tiny", "inbilstm-tiny"]
+    args = [
+        "benchmark",
+        "--out",
+        str(out),
+        "--data",
+        str(long_dataset_dir),
+        "--epochs",
+        "2",
+        "--models",
+        "rssm-tiny",
+        "ganet-tiny",
+        "inbilstm-tiny",
+    ]
     assert main(args) == 0
     printed = capsys.readouterr().out
     summary = json.loads((out / "benchmark.json").read_text())
@@ -23,7 +35,13 @@ def test_benchmark_trains_and_reports_every_model(long_dataset_dir, tmp_path, ca
     assert {m["family"] for m in report["models"].values()} == {"rssm", "ganet", "inbilstm"}
     assert all(len(m["rmse_mm_mean"]) == 50 and m["step_latency_ms_batch1"] > 0 for m in report["models"].values())
     figures = {p.name for p in (out / "report").iterdir()}
-    assert {"rmse_vs_ganet.png", "rmse_vs_inbilstm.png", "latency.png", "overlay_t20.png", "topology_per_step.png"} <= figures
+    assert {
+        "rmse_vs_ganet.png",
+        "rmse_vs_inbilstm.png",
+        "latency.png",
+        "overlay_t20.png",
+        "topology_per_step.png",
+    } <= figures
     assert "| ganet-tiny | 2 |" in printed and "| inbilstm-tiny |" in printed and "no change" in printed
     # re-running resumes: nothing is trained again
     assert main(args) == 0

@@ -61,7 +61,9 @@ def test_generate_then_dataset_info(tmp_path):
     assert sum(stats["count_histogram"].values()) == 6
 
 
-def test_the_shipped_checkpoint_is_found_from_the_source_tree_the_environment_and_a_wheel_install(tmp_path, monkeypatch):
+def test_the_shipped_checkpoint_is_found_from_the_source_tree_the_environment_and_a_wheel_install(
+    tmp_path, monkeypatch
+):
     """One lookup: $ROPEDREAMER_MODELS first, then the source tree, then <prefix>/share/ropedreamer/models,
     which is where the wheel's data files put it (checked in the built wheel)."""
     import shutil
@@ -91,7 +93,18 @@ def test_the_shipped_checkpoint_is_found_from_the_source_tree_the_environment_an
     source.mkdir()
     for part in ("pyproject.toml", "README.md", "ropedreamer_core", "models"):
         (shutil.copytree if (root / part).is_dir() else shutil.copy)(root / part, source / part)
-    command = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path / "wheel"), str(source)]
+    command = [
+        sys.executable,
+        "-m",
+        "pip",
+        "wheel",
+        "--no-deps",
+        "--no-build-isolation",
+        "-q",
+        "-w",
+        str(tmp_path / "wheel"),
+        str(source),
+    ]
     subprocess.run(command, check=True, capture_output=True)
     names = zipfile.ZipFile(next((tmp_path / "wheel").glob("*.whl"))).namelist()
     assert any(n.endswith(f".data/data/share/ropedreamer/models/{pretrained.SHIPPED_CHECKPOINT}") for n in names)

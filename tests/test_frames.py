@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 import torch
 
 from ropedreamer_core.models.forecaster import Forecaster
-from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.frames import actions_to_frame, points_from_frame, points_to_frame, window_frame
+from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM
@@ -46,7 +45,9 @@ def test_forecasts_move_with_the_rope(frame, yaw, shift):
     torch.manual_seed(0)
     model = RSSM(model_config("rssm-tiny", n_segments=10, frame=frame))
     d = model.config.state_dim
-    forecaster = Forecaster(model, ModelIO(model.config, Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))))
+    forecaster = Forecaster(
+        model, ModelIO(model.config, Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05)))
+    )
     points = ropes()
     actions = torch.tensor([[2.0, 0.05, 0.0], [2.0, 0.0, 0.05], [2.0, -0.03, 0.04]]).expand(3, 3, 3)
     plan = torch.tensor([[2.0, 0.04, 0.03]]).expand(3, 5, 3)

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import Pose, PoseArray, Transform
+from rclpy import serialization
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from ropedreamer_core.messages.cdr import CdrWriter
 from ropedreamer_core.messages.codec import (
@@ -26,11 +30,6 @@ from ropedreamer_core.messages.codec import (
     write_forecast,
     write_pose_array,
 )
-
-from geometry_msgs.msg import Pose, PoseArray, Transform
-from rclpy import serialization
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 RNG = np.random.default_rng(5)
 
@@ -69,7 +68,10 @@ def test_pose_array_bytes_equal_rclpy(frame_id):
 def test_action_plan_bytes_equal_rclpy_and_decode():
     plan = np.column_stack([RNG.integers(0, 70, 7), RNG.normal(scale=0.05, size=(7, 2))])
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label="actions", size=7, stride=21), MultiArrayDimension(label="segment_dx_dy", size=3, stride=3)]
+    msg.layout.dim = [
+        MultiArrayDimension(label="actions", size=7, stride=21),
+        MultiArrayDimension(label="segment_dx_dy", size=3, stride=3),
+    ]
     msg.data = plan.ravel().tolist()
     data = assert_same_message(write_action_plan(CdrWriter(), plan), msg)
     assert data == encode_action_plan(plan)
@@ -88,16 +90,28 @@ def test_executed_action_names_its_states_and_reads_back_through_rclpy(reset):
     data = encode_executed_action(np.array([4, 0.03, -0.01]), Stamp(1765, 5), Stamp(1765, 2_004_000), reset)
     msg = serialization.deserialize_message(data, Float64MultiArray)
     kind = "reset" if reset else "executed"
-    assert msg.layout.dim[0].label == f"{kind} from 1765.000000005 to 1765.002004000" and list(msg.data) == [4, 0.03, -0.01]
+    assert msg.layout.dim[0].label == f"{kind} from 1765.000000005 to 1765.002004000" and list(msg.data) == [
+        4,
+        0.03,
+        -0.01,
+    ]
     dims, executed = decode_executed_action(serialization.serialize_message(msg))
     assert (executed.source, executed.result, executed.reset) == (Stamp(1765, 5), Stamp(1765, 2_004_000), reset)
     assert executed.action.tolist() == [4, 0.03, -0.01] and [d[1:] for d in dims] == [(1, 3), (3, 3)]
 
 
 def test_executed_actions_that_name_no_states_read_as_such():
-    for data in (encode_action_plan(np.array([[4, 0.03, -0.01]])), serialization.serialize_message(Float64MultiArray(data=[4.0, 0.03, -0.01]))):
+    for data in (
+        encode_action_plan(np.array([[4, 0.03, -0.01]])),
+        serialization.serialize_message(Float64MultiArray(data=[4.0, 0.03, -0.01])),
+    ):
         _, executed = decode_executed_action(data)
-        assert executed.source is None and executed.result is None and not executed.reset and executed.action.tolist() == [4, 0.03, -0.01]
+        assert (
+            executed.source is None
+            and executed.result is None
+            and not executed.reset
+            and executed.action.tolist() == [4, 0.03, -0.01]
+        )
     with pytest.raises(ValueError, match="one row"):
         decode_executed_action(encode_action_plan(np.zeros((2, 3))))
 
@@ -117,7 +131,9 @@ def test_forecast_bytes_equal_rclpy(horizon, n_points, frame_id):
             point.transforms.append(t)
         point.time_from_start.sec = k + 1
         msg.points.append(point)
-    data = assert_same_message(write_forecast(CdrWriter(), positions, orientations, Stamp(7, 999_999_999), frame_id), msg)
+    data = assert_same_message(
+        write_forecast(CdrWriter(), positions, orientations, Stamp(7, 999_999_999), frame_id), msg
+    )
     assert data == encode_forecast(positions, orientations, Stamp(7, 999_999_999), frame_id)
     back = decode_forecast(serialization.serialize_message(msg))
     assert back.joint_names == msg.joint_names and back.stamp == Stamp(7, 999_999_999)

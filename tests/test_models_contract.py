@@ -14,7 +14,15 @@ from ropedreamer_core.models.registry import MODEL_NAMES, build_model, model_con
 from ropedreamer_core.models.representation import to_vectors
 
 SEGMENTS = 10
-TINY = ["rssm-tiny", "rssm-det-tiny", "rssm-res-tiny", "ganet-tiny", "ganet-quat-tiny", "ganet-abs-tiny", "inbilstm-tiny"]
+TINY = [
+    "rssm-tiny",
+    "rssm-det-tiny",
+    "rssm-res-tiny",
+    "ganet-tiny",
+    "ganet-quat-tiny",
+    "ganet-abs-tiny",
+    "inbilstm-tiny",
+]
 
 
 def actions(batch: int, steps: int, generator: torch.Generator) -> torch.Tensor:
@@ -124,7 +132,9 @@ def test_checkpoint_round_trip_gives_the_same_forecasts(name, tmp_path):
     model = tiny(name).eval()
     d = model.config.state_dim
     normalizer = Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))
-    save_checkpoint(tmp_path / "m.pt", name, model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0})
+    save_checkpoint(
+        tmp_path / "m.pt", name, model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0}
+    )
     loaded = load_checkpoint(tmp_path / "m.pt")
     assert type(loaded.model) is type(model) and loaded.model.config == model.config
     g = torch.Generator().manual_seed(4)
@@ -173,11 +183,14 @@ def test_paper_sizes_and_parameter_counts():
         assert abs(count / paper_parameters(name) - 1) < 0.01, name
     ganet = {n: model_config(n) for n in MODEL_NAMES if n.startswith("ganet-") and "tiny" not in n}
     assert {(c.d_model, c.d_hidden, c.heads, c.layers) for c in ganet.values()} == {
-        (144, 150, 12, 6), (288, 150, 12, 6), (432, 150, 12, 6), (720, 150, 12, 6), (432, 2048, 12, 6), (1440, 150, 12, 6)
+        (144, 150, 12, 6), (288, 150, 12, 6), (432, 150, 12, 6), (720, 150, 12, 6),
+        (432, 2048, 12, 6), (1440, 150, 12, 6)
     }  # fmt: skip
     assert ganet["ganet-quat-xs"].representation == "chain" and ganet["ganet-xs"].representation == "points"
     assert ganet["ganet-s"].delta and not ganet["ganet-abs-s"].delta
-    counts = [parameter_count(build_model(ganet[n])) for n in ("ganet-xs", "ganet-s", "ganet-m", "ganet-l1", "ganet-xl")]
+    counts = [
+        parameter_count(build_model(ganet[n])) for n in ("ganet-xs", "ganet-s", "ganet-m", "ganet-l1", "ganet-xl")
+    ]
     assert counts == sorted(counts)
 
 
@@ -217,7 +230,10 @@ def test_one_step_models_add_their_output_to_the_current_state():
 def test_segment_features_mark_the_grasped_segment_and_carry_velocity():
     model = tiny("inbilstm-tiny")
     previous, current = torch.zeros(1, 3 * SEGMENTS), torch.arange(3.0 * SEGMENTS)[None]
-    features = model.segment_features(model.observe(torch.stack([previous, current], 1), torch.zeros(1, 1, 3)).last(), torch.tensor([[4.0, 0.5, -0.25]]))
+    features = model.segment_features(
+        model.observe(torch.stack([previous, current], 1), torch.zeros(1, 1, 3)).last(),
+        torch.tensor([[4.0, 0.5, -0.25]]),
+    )
     assert features.shape == (1, SEGMENTS, model.features_per_segment)
     torch.testing.assert_close(features[0, :, 3:6], current.view(SEGMENTS, 3))  # velocity = current - 0
     assert features[0, :, 6].tolist() == [0, 0, 0, 0, 1, 0, 0, 0, 0, 0]

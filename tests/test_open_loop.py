@@ -61,4 +61,6 @@ def test_link_error_is_the_mean_deviation_from_the_link_length_in_mm():
     stretched[3, 0] += 0.003  # the last link is 13 mm
     squeezed = straight.copy()
     squeezed[1:, 0] -= 0.002  # the first link is 8 mm
-    np.testing.assert_allclose(link_error_mm(np.stack([straight, stretched, squeezed]), 0.01), [0.0, 1.0, 2.0 / 3.0], atol=1e-9)
+    np.testing.assert_allclose(
+        link_error_mm(np.stack([straight, stretched, squeezed]), 0.01), [0.0, 1.0, 2.0 / 3.0], atol=1e-9
+    )

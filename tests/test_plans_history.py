@@ -87,7 +87,9 @@ def test_history_pairs_named_states_and_actions_delivered_out_of_step():
     history.add_action(named(3))  # before its state this time
     history.add_state(rope_at(3.0), 3.0)
     window = history.window()
-    assert window.states[:, 0, 0].tolist() == [0.0, 1.0, 2.0, 3.0] and len(window.actions) == 3 and history.restarts == 0
+    assert (
+        window.states[:, 0, 0].tolist() == [0.0, 1.0, 2.0, 3.0] and len(window.actions) == 3 and history.restarts == 0
+    )
 
 
 def test_an_action_received_before_the_first_state_it_produced_is_no_loss():
@@ -124,8 +126,10 @@ def test_an_action_the_held_point_did_not_follow_is_never_paired():
     history.add_state(rope_at(x[1]), 1.0)
     history.add_state(rope_at(x[2]), 2.0)  # its action was lost: unexplained for now
     notes = history.add_action(action(3))  # the next action does not explain it: cut there
-    assert notes == ["dropped: state 2.0: no executed action explains this change (the next one misses it by 10.0 mm)",
-                     "history restarted: unexplained change at state 2.0"]
+    assert notes == [
+        "dropped: state 2.0: no executed action explains this change (the next one misses it by 10.0 mm)",
+        "history restarted: unexplained change at state 2.0",
+    ]
     assert history.window().states[:, 0, 0].tolist() == [x[2]] and history.restarts == 1
     history.add_state(rope_at(x[3]), 3.0)  # the action that came explains this one
     assert history.window().states[:, 0, 0].tolist() == [x[2], x[3]]

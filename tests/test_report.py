@@ -28,7 +28,9 @@ def write_checkpoint(path, data_dir, n_segments=10):
     else:
         d = model.config.state_dim
         normalizer = Normalizer(torch.zeros(d), torch.ones(d), torch.full((2,), 0.05))
-    save_checkpoint(path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0})
+    save_checkpoint(
+        path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0}
+    )
 
 
 def test_topology_matches_compare_gauss_codes_state_by_state():
@@ -66,12 +68,26 @@ def test_evaluate_writes_a_report_for_every_checkpoint(long_dataset_dir, tmp_pat
     assert np.allclose(still["rmse_mm_mean"], rmse_mm(states[0, 4], states[0, 5:55]), atol=2e-3)  # state 4 held
     assert still["rmse_mm_mean"][0] > 5  # the rope does move (about 50 mm at the held point)
     assert "| no change (last observed state) |" in (out / "report.md").read_text()
-    assert {p.name for p in out.iterdir()} >= {"report.json", "report.md", "rmse_per_step.png", "topology_per_step.png", "overlay_t20.png"}
+    assert {p.name for p in out.iterdir()} >= {
+        "report.json",
+        "report.md",
+        "rmse_per_step.png",
+        "topology_per_step.png",
+        "overlay_t20.png",
+    }
 
 
 def test_evaluate_refuses_a_checkpoint_for_another_rope(long_dataset_dir, tmp_path, capsys):
     write_checkpoint(tmp_path / "l70.pt", long_dataset_dir, n_segments=70)
-    args = ["evaluate", "--data", str(long_dataset_dir), "--out", str(tmp_path / "r"), "--checkpoints", str(tmp_path / "l70.pt")]
+    args = [
+        "evaluate",
+        "--data",
+        str(long_dataset_dir),
+        "--out",
+        str(tmp_path / "r"),
+        "--checkpoints",
+        str(tmp_path / "l70.pt"),
+    ]
     assert main(args) == 1
     err = capsys.readouterr().err
     assert "is for a rope of 70 segments of 10 mm, not 10 segments" in err and err.count("\n") == 1

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 import torch
 
@@ -39,7 +37,16 @@ def test_gradients_reach_every_component_on_the_first_batch(stochastic):
     model = tiny(stochastic=stochastic).train()
     loss, parts = model.loss(*random_batch())
     loss.backward()
-    for name in ("segment_embedding", "displacement_encoder", "state_encoder", "gru", "prior_net", "posterior_net", "recon_decoder", "pred_decoder"):
+    for name in (
+        "segment_embedding",
+        "displacement_encoder",
+        "state_encoder",
+        "gru",
+        "prior_net",
+        "posterior_net",
+        "recon_decoder",
+        "pred_decoder",
+    ):
         grads = [p.grad for p in getattr(model, name).parameters()]
         assert all(g is not None for g in grads), name
         assert sum(float(g.abs().sum()) for g in grads) > 0, name
@@ -123,7 +130,9 @@ def test_tiny_model_overfits_a_tiny_batch():
 def make_forecaster() -> Forecaster:
     states, actions = random_batch()
     normalizer = Normalizer(
-        state_mean=torch.zeros(states.shape[-1]), state_std=torch.ones(states.shape[-1]), action_std=torch.full((2,), 0.05)
+        state_mean=torch.zeros(states.shape[-1]),
+        state_std=torch.ones(states.shape[-1]),
+        action_std=torch.full((2,), 0.05),
     )
     model = tiny()
     return Forecaster(model, ModelIO(model.config, normalizer))

@@ -25,7 +25,9 @@ def test_sample_bag_is_small_and_opens_with_rosbags_and_mcap():
         counts = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
         assert counts["/rope/executed_action"] == ("std_msgs/msg/Float64MultiArray", 55)
         assert counts["/rope/action"][1] == 2 and counts["/rope/forecast"][1] == 2
-        forecast = next(reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/rope/forecast")
+        forecast = next(
+            reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/rope/forecast"
+        )
         assert len(forecast.points[0].transforms) == 70
     with open(files[0], "rb") as f:
         summary = mcap.reader.make_reader(f).get_summary()
@@ -47,14 +49,18 @@ def test_sample_bag_replays_into_a_dataset_and_scores(tmp_path, capsys):
     assert main(["score-bag", str(SAMPLE), "--out", str(tmp_path / "score")]) == 0
     result = json.loads((tmp_path / "score" / "score.json").read_text())
     assert result["scored"] == 2 and len(result["rmse_mm_mean"]) == 50
-    assert result["scored_per_step"][:5] == [2, 2, 2, 2, 2] and result["scored_per_step"][-1] == 1  # the warm-up plan had 5 steps
+    assert (
+        result["scored_per_step"][:5] == [2, 2, 2, 2, 2] and result["scored_per_step"][-1] == 1
+    )  # the warm-up plan had 5 steps
     # step 1 of each recorded forecast beats holding the state it started from (the bag is fixed data)
     bag = read_rope_bag(SAMPLE)
     states, _, stamps = pair_transitions(bag).runs[0]
     starts = [stamps.index(forecast.stamp) for _, forecast in bag.forecasts]
     step1 = [rmse_mm(forecast.positions[0], states[i + 1]) for (_, forecast), i in zip(bag.forecasts, starts)]
     hold = [rmse_mm(states[i], states[i + 1]) for i in starts]
-    assert starts == [0, 5] and np.round(step1, 1).tolist() == [15.2, 26.8] and np.round(hold, 1).tolist() == [26.5, 34.0]
+    assert (
+        starts == [0, 5] and np.round(step1, 1).tolist() == [15.2, 26.8] and np.round(hold, 1).tolist() == [26.5, 34.0]
+    )
     assert result["rmse_mm_mean"][0] == pytest.approx(np.mean(step1), abs=1e-3)
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-
 from geometry import segment_distances
+
 from ropedreamer_core.sim import MotionConfig, RopeSceneConfig, RopeSimulator, SimulationUnstable
 from ropedreamer_core.sim.protocol import run_trajectory, sample_trajectory_plan
 

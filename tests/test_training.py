@@ -70,7 +70,9 @@ def saved_model(path) -> tuple[RSSM, Normalizer]:
     model = RSSM(model_config("rssm-tiny", n_segments=10)).eval()
     d = model.config.state_dim
     normalizer = Normalizer(torch.randn(d), torch.rand(d) + 0.5, torch.tensor([0.05, 0.04]))
-    save_checkpoint(path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 1})
+    save_checkpoint(
+        path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 1}
+    )
     return model, normalizer
 
 
@@ -82,7 +84,10 @@ def test_save_load_round_trip_gives_identical_forecasts(tmp_path):
     points = torch.cumsum(torch.full((3, 5, 10, 3), 0.01 / 3**0.5), dim=2)
     history = torch.tensor([[2.0, 0.05, 0.0]]).expand(3, 4, 3)
     plan = torch.tensor([[2.0, 0.0, 0.05]]).expand(3, 7, 3)
-    assert torch.equal(loaded.predict(points, history, plan), Forecaster(model, ModelIO(model.config, normalizer)).predict(points, history, plan))
+    assert torch.equal(
+        loaded.predict(points, history, plan),
+        Forecaster(model, ModelIO(model.config, normalizer)).predict(points, history, plan),
+    )
 
 
 def test_unusable_checkpoint_files_are_refused_with_one_line(tmp_path):
@@ -182,18 +187,29 @@ def test_budget_is_spent_when_another_epoch_of_the_same_length_would_overrun():
     assert _budget_spent([{"seconds": 40.0}], 1.2)  # older histories without epoch_seconds: 80 s > 72 s
 
 
-def test_fine_tuning_starts_from_the_checkpoint_and_keeps_its_normalisation(tiny_dataset_dir, long_dataset_dir, tmp_path):
+def test_fine_tuning_starts_from_the_checkpoint_and_keeps_its_normalisation(
+    tiny_dataset_dir, long_dataset_dir, tmp_path
+):
     train(tiny_dataset_dir, tmp_path / "base", dataclasses.replace(TINY, epochs=1))
     source = load_checkpoint(tmp_path / "base" / "best.pt")
     still = dataclasses.replace(TINY, epochs=1, lr=1e-12, init=str(tmp_path / "base" / "best.pt"))
     train(long_dataset_dir, tmp_path / "tuned", still)  # other data, a step too small to move
     tuned = load_checkpoint(tmp_path / "tuned" / "best.pt")
-    gap = max((a - b).abs().max().item() for a, b in zip(source.model.state_dict().values(), tuned.model.state_dict().values()))
+    gap = max(
+        (a - b).abs().max().item()
+        for a, b in zip(source.model.state_dict().values(), tuned.model.state_dict().values())
+    )
     assert gap < 1e-8
     assert torch.equal(tuned.io.normalizer.state_std, source.io.normalizer.state_std)
     train(long_dataset_dir, tmp_path / "scratch", dataclasses.replace(still, init=""))
     fresh = load_checkpoint(tmp_path / "scratch" / "best.pt")
-    assert max((a - b).abs().max().item() for a, b in zip(source.model.state_dict().values(), fresh.model.state_dict().values())) > 1e-3
+    assert (
+        max(
+            (a - b).abs().max().item()
+            for a, b in zip(source.model.state_dict().values(), fresh.model.state_dict().values())
+        )
+        > 1e-3
+    )
     with pytest.raises(ValueError, match="holds rssm-tiny, not ganet-tiny"):
         train(long_dataset_dir, tmp_path / "other", dataclasses.replace(still, model="ganet-tiny", window=12))
     with pytest.raises(ValueError, match="does not exist"):
@@ -204,7 +220,12 @@ def test_train_trajectories_limits_the_training_split(tiny_dataset_dir, tmp_path
     totals = {}
     for n in (1, 3):
         seen = []
-        train(tiny_dataset_dir, tmp_path / f"n{n}", dataclasses.replace(TINY, epochs=1, batch_size=1, train_trajectories=n), progress=lambda d, t, _: seen.append(t))
+        train(
+            tiny_dataset_dir,
+            tmp_path / f"n{n}",
+            dataclasses.replace(TINY, epochs=1, batch_size=1, train_trajectories=n),
+            progress=lambda d, t, _: seen.append(t),
+        )
         totals[n] = seen[-1]
     assert totals[3] == 3 * totals[1]  # one window (= one batch of 1) per trajectory at these sizes
     with pytest.raises(ValueError, match="has 3 training trajectories, fewer than 4"):
@@ -215,7 +236,11 @@ def test_cosine_schedule_warms_up_then_decays_to_a_tenth():
     config = TrainConfig(lr=1e-3, lr_schedule="cosine", warmup_steps=10)
     rates = [config.learning_rate(step, 110) for step in range(110)]
     assert rates[0] == pytest.approx(1e-4) and rates[9] == pytest.approx(1e-3)
-    assert rates[10] == pytest.approx(1e-3) and rates[60] == pytest.approx(0.55e-3) and rates[-1] == pytest.approx(1e-4, rel=1e-2)
+    assert (
+        rates[10] == pytest.approx(1e-3)
+        and rates[60] == pytest.approx(0.55e-3)
+        and rates[-1] == pytest.approx(1e-4, rel=1e-2)
+    )
     assert all(a >= b for a, b in zip(rates[10:], rates[11:]))
     assert TrainConfig(lr=1e-3).learning_rate(50, 110) == 1e-3
     with pytest.raises(ValueError, match="lr_schedule"):

@@ -39,53 +39,122 @@ class Bug:
 
 
 BUGS = (
-    Bug("pairing: accept a named action whatever state it started from", "ropedreamer_core/pairing.py",
-        "if executed.source in self._stamps:", "if True:", ("tests/test_bags.py",)),
-    Bug("pairing: pair unnamed actions by arrival order alone, no held-point check", "ropedreamer_core/pairing.py",
-        "fits = next((a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M), None)",
-        "fits = next(iter(unnamed), None)", ("tests/test_bags.py", "tests/test_plans_history.py")),
-    Bug("pairing: a reset is taken as a transition", "ropedreamer_core/pairing.py",
-        "if executed.reset:", "if False:", ("tests/test_bags.py", "tests/test_plans_history.py")),
-    Bug("sim: a reset is not marked", "ropedreamer_ros/ropedreamer_ros/sim_node.py",
-        "reset = True", "reset = False", ("tests/ros/test_nodes.py::test_a_sim_reset_is_marked_and_cuts_the_run_online_and_in_the_bag",)),
-    Bug("checkpoint: load with weights_only=False", "ropedreamer_core/models/checkpoint.py",
-        "weights_only=True)", "weights_only=False)", ("tests/test_training.py", "tests/test_models_contract.py")),
-    Bug("rssm: targets one step late", "ropedreamer_core/models/rssm.py",
+    Bug(
+        "pairing: accept a named action whatever state it started from",
+        "ropedreamer_core/pairing.py",
+        "if executed.source in self._stamps:",
+        "if True:",
+        ("tests/test_bags.py",),
+    ),
+    Bug(
+        "pairing: pair unnamed actions by arrival order alone, no held-point check",
+        "ropedreamer_core/pairing.py",
+        "fits = next((a for a in unnamed if "
+        "held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M), None)",
+        "fits = next(iter(unnamed), None)",
+        ("tests/test_bags.py", "tests/test_plans_history.py"),
+    ),
+    Bug(
+        "pairing: a reset is taken as a transition",
+        "ropedreamer_core/pairing.py",
+        "if executed.reset:",
+        "if False:",
+        ("tests/test_bags.py", "tests/test_plans_history.py"),
+    ),
+    Bug(
+        "sim: a reset is not marked",
+        "ropedreamer_ros/ropedreamer_ros/sim_node.py",
+        "reset = True",
+        "reset = False",
+        ("tests/ros/test_nodes.py::test_a_sim_reset_is_marked_and_cuts_the_run_online_and_in_the_bag",),
+    ),
+    Bug(
+        "checkpoint: load with weights_only=False",
+        "ropedreamer_core/models/checkpoint.py",
+        "weights_only=True)",
+        "weights_only=False)",
+        ("tests/test_training.py", "tests/test_models_contract.py"),
+    ),
+    Bug(
+        "rssm: targets one step late",
+        "ropedreamer_core/models/rssm.py",
         "target = torch.stack([states[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
         "target = torch.stack([states[:, t + 2 : t + 2 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
-        ("tests/test_rssm.py", "tests/test_models_contract.py")),
-    Bug("one-step models: targets one step late", "ropedreamer_core/models/one_step.py",
+        ("tests/test_rssm.py", "tests/test_models_contract.py"),
+    ),
+    Bug(
+        "one-step models: targets one step late",
+        "ropedreamer_core/models/one_step.py",
         "target = torch.stack([states[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
         "target = torch.stack([states[:, t + 2 : t + 2 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
-        ("tests/test_models_contract.py",)),
-    Bug("kinematics: link directions rounded to float32 in encode", "ropedreamer_core/kinematics.py",
-        "directions = links / lengths.clamp_min(_EPS)", "directions = (links / lengths.clamp_min(_EPS)).float().to(links.dtype)",
-        ("tests/test_kinematics.py",)),
-    Bug("topology: adjacent segments compared too (k=1)", "ropedreamer_core/topology.py",
-        "a, b = np.triu_indices(n_seg, k=2)", "a, b = np.triu_indices(n_seg, k=1)", ("tests/test_topology.py",),
+        ("tests/test_models_contract.py",),
+    ),
+    Bug(
+        "kinematics: link directions rounded to float32 in encode",
+        "ropedreamer_core/kinematics.py",
+        "directions = links / lengths.clamp_min(_EPS)",
+        "directions = (links / lengths.clamp_min(_EPS)).float().to(links.dtype)",
+        ("tests/test_kinematics.py",),
+    ),
+    Bug(
+        "topology: adjacent segments compared too (k=1)",
+        "ropedreamer_core/topology.py",
+        "a, b = np.triu_indices(n_seg, k=2)",
+        "a, b = np.triu_indices(n_seg, k=1)",
+        ("tests/test_topology.py",),
         equivalent="adjacent segments meet only at their shared point, where t is exactly 1.0 (the same float "
-        "expression as the denominator) and t < 1 is required for every segment but the last one"),
-    Bug("topology: segments two apart skipped (k=3)", "ropedreamer_core/topology.py",
-        "a, b = np.triu_indices(n_seg, k=2)", "a, b = np.triu_indices(n_seg, k=3)", ("tests/test_topology.py",)),
-    Bug("score-bag: forecast step 1 compared with the state it started from", "ropedreamer_core/bags/replay.py",
-        "return run_states[i + 1 :], run_actions[i:]", "return run_states[i:], run_actions[i:]", ("tests/test_sample_bag.py",)),
-    Bug("evaluate: forecasts fed the next actions", "ropedreamer_core/evaluation/open_loop.py",
+        "expression as the denominator) and t < 1 is required for every segment but the last one",
+    ),
+    Bug(
+        "topology: segments two apart skipped (k=3)",
+        "ropedreamer_core/topology.py",
+        "a, b = np.triu_indices(n_seg, k=2)",
+        "a, b = np.triu_indices(n_seg, k=3)",
+        ("tests/test_topology.py",),
+    ),
+    Bug(
+        "score-bag: forecast step 1 compared with the state it started from",
+        "ropedreamer_core/bags/replay.py",
+        "return run_states[i + 1 :], run_actions[i:]",
+        "return run_states[i:], run_actions[i:]",
+        ("tests/test_sample_bag.py",),
+    ),
+    Bug(
+        "evaluate: forecasts fed the next actions",
+        "ropedreamer_core/evaluation/open_loop.py",
         "predicted.append(forecaster.forecast(latent, actions[t, future - 1]).cpu().numpy())",
-        "predicted.append(forecaster.forecast(latent, actions[t, future]).cpu().numpy())", ("tests/test_report.py",)),
-    Bug("evaluate: the no-change reference holds the wrong state", "ropedreamer_core/evaluation/report.py",
+        "predicted.append(forecaster.forecast(latent, actions[t, future]).cpu().numpy())",
+        ("tests/test_report.py",),
+    ),
+    Bug(
+        "evaluate: the no-change reference holds the wrong state",
+        "ropedreamer_core/evaluation/report.py",
         "still = np.repeat(states[starts[:, 0], starts[:, 1] + WARMUP - 1][:, None], HORIZON, axis=1)",
-        "still = np.repeat(states[starts[:, 0], starts[:, 1] + WARMUP - 2][:, None], HORIZON, axis=1)", ("tests/test_report.py",)),
-    Bug("predictor: executed actions not checked", "ropedreamer_ros/ropedreamer_ros/predictor_node.py",
-        "parse_action_plan(executed.action, self.n_points, self.max_step_m, dims)", "pass",
-        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",)),
-    Bug("predictor: a plan before any state is forecast", "ropedreamer_ros/ropedreamer_ros/predictor_node.py",
-        "if not self.history.ready:\n            self.get_logger().warning(\"got a plan before any rope state: no forecast\")",
-        "if False:\n            self.get_logger().warning(\"got a plan before any rope state: no forecast\")",
-        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",)),
-    Bug("sim: plans longer than max_step_m executed", "ropedreamer_ros/ropedreamer_ros/sim_node.py",
+        "still = np.repeat(states[starts[:, 0], starts[:, 1] + WARMUP - 2][:, None], HORIZON, axis=1)",
+        ("tests/test_report.py",),
+    ),
+    Bug(
+        "predictor: executed actions not checked",
+        "ropedreamer_ros/ropedreamer_ros/predictor_node.py",
+        "parse_action_plan(executed.action, self.n_points, self.max_step_m, dims)",
+        "pass",
+        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",),
+    ),
+    Bug(
+        "predictor: a plan before any state is forecast",
+        "ropedreamer_ros/ropedreamer_ros/predictor_node.py",
+        "if not self.history.ready:\n"
+        '            self.get_logger().warning("got a plan before any rope state: no forecast")',
+        'if False:\n            self.get_logger().warning("got a plan before any rope state: no forecast")',
+        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",),
+    ),
+    Bug(
+        "sim: plans longer than max_step_m executed",
+        "ropedreamer_ros/ropedreamer_ros/sim_node.py",
         "plan = parse_action_plan(values, self.sim.scene.n_segments, self.max_step_m, dims)",
         "plan = parse_action_plan(values, self.sim.scene.n_segments, 1e9, dims)",
-        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",)),
+        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",),
+    ),
 )
 
 
@@ -99,13 +168,21 @@ def run_bug(bug: Bug, tree: Path) -> tuple[bool, float, str]:
     path = tree / bug.path
     original = path.read_text()
     if original.count(bug.line) != 1:
-        raise SystemExit(f"{bug.name}: {bug.path} holds {original.count(bug.line)} copies of the line to replace, not 1")
+        raise SystemExit(
+            f"{bug.name}: {bug.path} holds {original.count(bug.line)} copies of the line to replace, not 1"
+        )
     path.write_text(original.replace(bug.line, bug.planted))
     env = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE="1")
     start = time.monotonic()
     try:
-        result = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *bug.tests],
-                                cwd=tree, env=env, capture_output=True, text=True, timeout=900)
+        result = subprocess.run(
+            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *bug.tests],
+            cwd=tree,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
     finally:
         path.write_text(original)
     lines = result.stdout.strip().splitlines()
@@ -128,7 +205,11 @@ def main() -> int:
         copy_tree(tree)
         for bug in bugs:
             caught, seconds, last = run_bug(bug, tree)
-            verdict = "caught" if caught else ("survived (equivalent: " + bug.equivalent + ")" if bug.equivalent else "SURVIVED")
+            verdict = (
+                "caught"
+                if caught
+                else ("survived (equivalent: " + bug.equivalent + ")" if bug.equivalent else "SURVIVED")
+            )
             print(f"{verdict:>8}  {bug.name}  [{seconds:.0f} s: {last}]", flush=True)
             if not caught and not bug.equivalent:
                 survivors.append(bug.name)

@@ -15,7 +15,14 @@ import numpy as np
 from mcap import records
 from mcap.stream_reader import StreamReader
 
-from ropedreamer_core.messages.codec import ExecutedAction, ForecastData, Stamp, decode_executed_action, decode_forecast, decode_pose_array
+from ropedreamer_core.messages.codec import (
+    ExecutedAction,
+    ForecastData,
+    Stamp,
+    decode_executed_action,
+    decode_forecast,
+    decode_pose_array,
+)
 from ropedreamer_core.pairing import Dropped, Pairing, Start, Step
 
 STATE, EXECUTED, FORECAST = "/rope/state", "/rope/executed_action", "/rope/forecast"
@@ -76,7 +83,10 @@ def _read_file(file: Path, bag: RopeBag) -> None:
                     count += 1
                     _add_message(bag, channels.get(record.channel_id, ""), record.log_time, record.data)
         except Exception as error:  # a cut-off chunk or record: keep what was read
-            bag.warnings.append(f"{file.name}: data ends early after {count} messages ({type(error).__name__}: {error}); the recorder was probably killed before closing it")
+            bag.warnings.append(
+                f"{file.name}: data ends early after {count} messages ({type(error).__name__}: {error}); "
+                "the recorder was probably killed before closing it"
+            )
 
 
 def _add_message(bag: RopeBag, topic: str, time_ns: int, data: bytes) -> None:
@@ -115,7 +125,9 @@ def pair_transitions(bag: RopeBag) -> Transitions:
     missing = [topic for topic in NEEDED if topic not in bag.topics]
     if missing:
         raise ValueError(f"{bag.path} lacks the topic(s) {', '.join(missing)} needed to recover transitions")
-    arrivals = sorted([(t, 0, k) for k, (t, _, _) in enumerate(bag.states)] + [(t, 1, k) for k, (t, _) in enumerate(bag.executed)])
+    arrivals = sorted(
+        [(t, 0, k) for k, (t, _, _) in enumerate(bag.states)] + [(t, 1, k) for k, (t, _) in enumerate(bag.executed)]
+    )
     pairing = Pairing()
     runs: list[tuple[np.ndarray, np.ndarray, list[Stamp]]] = []
     states: list[np.ndarray] = []
@@ -131,7 +143,12 @@ def pair_transitions(bag: RopeBag) -> Transitions:
     def settled():
         """``(receive time [ns], events)`` per message in arrival order, then the bag's end."""
         for time_ns, topic, k in arrivals:
-            yield time_ns, pairing.add_state(bag.states[k][2], bag.states[k][1]) if topic == 0 else pairing.add_action(bag.executed[k][1])
+            yield (
+                time_ns,
+                pairing.add_state(bag.states[k][2], bag.states[k][1])
+                if topic == 0
+                else pairing.add_action(bag.executed[k][1]),
+            )
         yield (arrivals[-1][0] if arrivals else 0), pairing.flush()
 
     for time_ns, events in settled():

@@ -19,7 +19,9 @@ def link_length_of(states: np.ndarray) -> float:
     return round(float(np.median(np.linalg.norm(np.diff(states, axis=-2), axis=-1))), 6)
 
 
-def bags_to_dataset(bags: list[str | os.PathLike], out_dir: str | os.PathLike, actions_per_trajectory: int = 20, seed: int = 0) -> dict:
+def bags_to_dataset(
+    bags: list[str | os.PathLike], out_dir: str | os.PathLike, actions_per_trajectory: int = 20, seed: int = 0
+) -> dict:
     """Cut the paired transitions of ``bags`` into trajectories of ``actions_per_trajectory``
     actions and write them in the generator's dataset format; returns the manifest plus a
     ``replay`` record (runs, trajectories, dropped transitions, warnings)."""
@@ -39,7 +41,8 @@ def bags_to_dataset(bags: list[str | os.PathLike], out_dir: str | os.PathLike, a
                 actions.append(run_actions[start : start + actions_per_trajectory])
     if not states:
         raise ValueError(
-            f"no run of {actions_per_trajectory} consecutive transitions in the bag(s) (runs of {lengths or 'no'} actions); "
+            f"no run of {actions_per_trajectory} consecutive transitions in the bag(s) "
+            f"(runs of {lengths or 'no'} actions); "
             "use a smaller --actions-per-trajectory"
         )
     if len({s.shape for s in states}) > 1:
@@ -47,7 +50,12 @@ def bags_to_dataset(bags: list[str | os.PathLike], out_dir: str | os.PathLike, a
     states, actions = np.stack(states).astype(np.float32), np.stack(actions).astype(np.float32)
     n, n_points = len(states), states.shape[2]
     rope = manifest_io.rope_record(n_points, link_length_of(states))
-    spec = {"source": "bags", "bags": [str(b) for b in bags], "actions_per_trajectory": actions_per_trajectory, "seed": seed}
+    spec = {
+        "source": "bags",
+        "bags": [str(b) for b in bags],
+        "actions_per_trajectory": actions_per_trajectory,
+        "seed": seed,
+    }
     out = Path(out_dir)
     manifest_io.prepare_directory(out, spec, rope)
     manifest_io.write_shard(out / manifest_io.shard_name(0), np.arange(n), states, actions, [])
@@ -79,19 +87,26 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     for k, (_, forecast) in enumerate(bag.forecasts):
         found = _forecast_truth(pairs, forecast.stamp)
         if found is None:
-            notes.append(f"forecast {k}: its start state (stamp {forecast.stamp.sec}.{forecast.stamp.nanosec:09d}) is not in a recorded run")
+            notes.append(
+                f"forecast {k}: its start state "
+                f"(stamp {forecast.stamp.sec}.{forecast.stamp.nanosec:09d}) is not in a recorded run"
+            )
             continue
         truth, _ = found
         steps = min(len(truth), len(forecast.positions))
         if steps < len(forecast.positions):
-            notes.append(f"forecast {k}: only {steps} of its {len(forecast.positions)} steps were followed by recorded states")
+            notes.append(
+                f"forecast {k}: only {steps} of its {len(forecast.positions)} steps were followed by recorded states"
+            )
         if steps == 0:
             continue
         errors[k, :steps] = rmse_mm(forecast.positions[:steps], truth[:steps])
         matches[k, :steps] = topology_matches(forecast.positions[None, :steps], truth[None, :steps])[0]
     scored = ~np.isnan(errors[:, 0]) if horizon else np.zeros(0, dtype=bool)
     if not scored.any():
-        raise ValueError(f"{path}: no forecast could be paired with the states that followed it ({'; '.join(notes[-3:])})")
+        raise ValueError(
+            f"{path}: no forecast could be paired with the states that followed it ({'; '.join(notes[-3:])})"
+        )
     result = {
         "bag": str(path),
         "forecasts": int(len(bag.forecasts)),
@@ -108,6 +123,12 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     (out / "score.json").write_text(json.dumps(result, indent=1) + "\n")
     steps_ok = np.array(result["scored_per_step"]) > 0
     rmse_rows = errors[scored][:, steps_ok]
-    plot_rmse_per_step({f"recorded forecasts ({Path(path).name})": np.where(np.isnan(rmse_rows), np.nanmean(rmse_rows, 0), rmse_rows)}, out / "rmse_per_step.png", title="recorded forecasts vs. what followed")
-    plot_topology_per_step({"recorded forecasts": np.array(result["topology_accuracy"])[steps_ok]}, out / "topology_per_step.png")
+    plot_rmse_per_step(
+        {f"recorded forecasts ({Path(path).name})": np.where(np.isnan(rmse_rows), np.nanmean(rmse_rows, 0), rmse_rows)},
+        out / "rmse_per_step.png",
+        title="recorded forecasts vs. what followed",
+    )
+    plot_topology_per_step(
+        {"recorded forecasts": np.array(result["topology_accuracy"])[steps_ok]}, out / "topology_per_step.png"
+    )
     return result

@@ -37,7 +37,9 @@ def _atomic_write_bytes(path: Path, payload: bytes) -> None:
     os.replace(tmp, path)
 
 
-def write_shard(path: Path, indices: np.ndarray, states: np.ndarray, actions: np.ndarray, discarded: list[dict]) -> None:
+def write_shard(
+    path: Path, indices: np.ndarray, states: np.ndarray, actions: np.ndarray, discarded: list[dict]
+) -> None:
     """Write one shard atomically (a temporary file renamed into place)."""
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(
@@ -70,7 +72,9 @@ def read_manifest(directory: str | os.PathLike) -> dict:
     if manifest.get("format") != FORMAT:
         raise ValueError(f"{path} is not a {FORMAT} manifest")
     if manifest.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{path} has format version {manifest.get('format_version')}, this code reads {FORMAT_VERSION}")
+        raise ValueError(
+            f"{path} has format version {manifest.get('format_version')}, this code reads {FORMAT_VERSION}"
+        )
     return manifest
 
 

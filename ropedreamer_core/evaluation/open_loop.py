@@ -15,13 +15,17 @@ from ropedreamer_core.models.forecaster import Forecaster
 WARMUP, HORIZON = 5, 50
 
 
-def rollout_starts(n_trajectories: int, n_states: int, warmup: int, horizon: int, stride: int, limit: int = 0) -> np.ndarray:
+def rollout_starts(
+    n_trajectories: int, n_states: int, warmup: int, horizon: int, stride: int, limit: int = 0
+) -> np.ndarray:
     """``(R, 2)`` rows ``[trajectory, first_state]`` of the rollouts, trajectory-major, at most
     ``limit`` (0: all)."""
     span = warmup + horizon
     if span > n_states:
         raise ValueError(f"a rollout spans {span} states but trajectories hold {n_states}")
-    rows = np.array([(t, k) for t in range(n_trajectories) for k in range(0, n_states - span + 1, stride)], dtype=np.int64)
+    rows = np.array(
+        [(t, k) for t in range(n_trajectories) for k in range(0, n_states - span + 1, stride)], dtype=np.int64
+    )
     return rows[:limit] if limit else rows
 
 
@@ -49,7 +53,12 @@ def open_loop_forecasts(
 
 
 def reconstructions(
-    forecaster: Forecaster, states: np.ndarray, actions: np.ndarray, starts: np.ndarray, warmup: int = WARMUP, batch: int = 256
+    forecaster: Forecaster,
+    states: np.ndarray,
+    actions: np.ndarray,
+    starts: np.ndarray,
+    warmup: int = WARMUP,
+    batch: int = 256,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The posterior's reconstruction of the last warm-up state and that state, ``(R, L, 3)`` [m]
     each, for the rollouts ``starts`` (models with a reconstruction decoder: the RSSMs)."""

@@ -22,7 +22,13 @@ import numpy as np
 import torch
 
 from ropedreamer_core.data.dataset import load_dataset
-from ropedreamer_core.evaluation.metrics import accuracy_on_crossing_states, has_crossing, link_error_mm, rmse_mm, topology_matches
+from ropedreamer_core.evaluation.metrics import (
+    accuracy_on_crossing_states,
+    has_crossing,
+    link_error_mm,
+    rmse_mm,
+    topology_matches,
+)
 from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, open_loop_forecasts, reconstructions, rollout_starts
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.models.forecaster import Forecaster
@@ -59,7 +65,12 @@ def evaluate(
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
     """Evaluate every checkpoint on the same rollouts; returns the report dict."""
-    from ropedreamer_core.plots import plot_forecast_overlay, plot_latency_bars, plot_rmse_per_step, plot_topology_per_step
+    from ropedreamer_core.plots import (
+        plot_forecast_overlay,
+        plot_latency_bars,
+        plot_rmse_per_step,
+        plot_topology_per_step,
+    )
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -107,7 +118,10 @@ def evaluate(
         if hasattr(checkpoint.model, "decode_recon"):
             rebuilt, observed = reconstructions(forecaster, states, actions, starts)
             recon = rmse_mm(rebuilt, observed)
-            report["models"][label]["recon_mm_mean"], report["models"][label]["recon_mm_std"] = round(float(recon.mean()), 3), round(float(recon.std()), 3)
+            report["models"][label]["recon_mm_mean"], report["models"][label]["recon_mm_std"] = (
+                round(float(recon.mean()), 3),
+                round(float(recon.std()), 3),
+            )
         if progress:
             progress(i + 1, len(checkpoints))
     # reference: the rope does not move (the last warm-up state, repeated)
@@ -131,8 +145,16 @@ def evaluate(
         theirs = [k for k, f in families.items() if f == family]
         subset = {k: curves[k] for k in ours + theirs + [NO_CHANGE]}
         plot_rmse_per_step(subset, out / f"rmse_vs_{family}.png", title=title)
-    plot_topology_per_step({k: np.array(v["topology_accuracy"]) for k, v in report["models"].items()}, out / "topology_per_step.png", title=title)
-    plot_latency_bars({k: v["step_latency_ms_batch1"] for k, v in report["models"].items()}, out / "latency.png", title=f"one forecast step at batch 1, {torch.get_num_threads()} threads")
+    plot_topology_per_step(
+        {k: np.array(v["topology_accuracy"]) for k, v in report["models"].items()},
+        out / "topology_per_step.png",
+        title=title,
+    )
+    plot_latency_bars(
+        {k: v["step_latency_ms_batch1"] for k, v in report["models"].items()},
+        out / "latency.png",
+        title=f"one forecast step at batch 1, {torch.get_num_threads()} threads",
+    )
     shown = int(np.argmax(true_topology[:, 19])) if true_topology[:, 19].any() else 0
     firsts = {}  # the first model of each family, RopeDreamer first: red, blue, green
     for family in FAMILIES:
@@ -147,10 +169,13 @@ def evaluate(
 
 def markdown_table(report: dict) -> str:
     """The report as a Markdown table: RMSE mean +- std and topology accuracy at TABLE_STEPS."""
-    head = " | ".join(f"RMSE t={s} [mm]" for s in TABLE_STEPS) + " | " + " | ".join(f"topology t={s}" for s in TABLE_STEPS)
+    head = (
+        " | ".join(f"RMSE t={s} [mm]" for s in TABLE_STEPS) + " | " + " | ".join(f"topology t={s}" for s in TABLE_STEPS)
+    )
     head += " | " + " | ".join(f"topology on crossings t={s}" for s in CROSSING_STEPS)
     lines = [
-        f"{report['rollouts']} rollouts ({report['split']} split of {report['data']}), {report['warmup']} warm-up steps; "
+        f"{report['rollouts']} rollouts ({report['split']} split of {report['data']}), "
+        f"{report['warmup']} warm-up steps; "
         f"{100 * report['true_states_with_crossings']:.0f}% of the true forecast states have crossings.",
         "",
         f"| model | {head} | posterior recon t=0 [mm] | link error t={TABLE_STEPS[-1]} [mm] | step latency [ms] |",
@@ -161,7 +186,9 @@ def markdown_table(report: dict) -> str:
         rmse = " | ".join(f"{m['rmse_mm_mean'][s - 1]:.1f} ± {m['rmse_mm_std'][s - 1]:.1f}" for s in TABLE_STEPS)
         topo = " | ".join(f"{100 * m['topology_accuracy'][s - 1]:.0f}%" for s in TABLE_STEPS)
         on_crossings = m.get("topology_accuracy_crossing_states", [None] * HORIZON)
-        topo += " | " + " | ".join("-" if on_crossings[s - 1] is None else f"{100 * on_crossings[s - 1]:.0f}%" for s in CROSSING_STEPS)
+        topo += " | " + " | ".join(
+            "-" if on_crossings[s - 1] is None else f"{100 * on_crossings[s - 1]:.0f}%" for s in CROSSING_STEPS
+        )
         recon = f"{m['recon_mm_mean']:.1f}" if "recon_mm_mean" in m else "-"
         latency = f"{m['step_latency_ms_batch1']:.2f}" if "step_latency_ms_batch1" in m else "-"
         links = f"{m['link_error_mm_mean'][TABLE_STEPS[-1] - 1]:.2f}" if "link_error_mm_mean" in m else "-"

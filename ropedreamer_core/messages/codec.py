@@ -62,7 +62,13 @@ def _poses(positions: np.ndarray, orientations: np.ndarray | None) -> np.ndarray
 
 
 # ------------------------------------------------------------------------------- PoseArray
-def write_pose_array(w: CdrWriter, positions: np.ndarray, orientations: np.ndarray | None = None, stamp: Stamp = Stamp(), frame_id: str = "world") -> CdrWriter:
+def write_pose_array(
+    w: CdrWriter,
+    positions: np.ndarray,
+    orientations: np.ndarray | None = None,
+    stamp: Stamp = Stamp(),
+    frame_id: str = "world",
+) -> CdrWriter:
     """``positions (N, 3)`` [m], ``orientations (N, 4)`` (x, y, z, w) -> a PoseArray into ``w``."""
     poses = _poses(positions, orientations)
     _write_header(w, stamp, frame_id)
@@ -71,7 +77,9 @@ def write_pose_array(w: CdrWriter, positions: np.ndarray, orientations: np.ndarr
     return w
 
 
-def encode_pose_array(positions: np.ndarray, orientations: np.ndarray | None = None, stamp: Stamp = Stamp(), frame_id: str = "world") -> bytes:
+def encode_pose_array(
+    positions: np.ndarray, orientations: np.ndarray | None = None, stamp: Stamp = Stamp(), frame_id: str = "world"
+) -> bytes:
     """PoseArray CDR bytes (see :func:`write_pose_array`)."""
     return write_pose_array(CdrWriter(), positions, orientations, stamp, frame_id).bytes()
 
@@ -151,7 +159,10 @@ def encode_executed_action(action: np.ndarray, source: Stamp, result: Stamp, res
     plan of one row whose first dimension is labelled ``executed from <sec>.<nanosec> to
     <sec>.<nanosec>`` (``reset from ...`` after an unstable action), the stamps of the state the
     action started from and of the state it produced."""
-    label = f"{'reset' if reset else 'executed'} from {source.sec}.{source.nanosec:09d} to {result.sec}.{result.nanosec:09d}"
+    label = (
+        f"{'reset' if reset else 'executed'} from {source.sec}.{source.nanosec:09d} "
+        f"to {result.sec}.{result.nanosec:09d}"
+    )
     return write_action_plan(CdrWriter(), np.asarray(action).reshape(1, 3), label).bytes()
 
 
@@ -206,7 +217,13 @@ def write_forecast(
     return w
 
 
-def encode_forecast(positions: np.ndarray, orientations: np.ndarray | None = None, stamp: Stamp = Stamp(), frame_id: str = "world", step_s: float = 1.0) -> bytes:
+def encode_forecast(
+    positions: np.ndarray,
+    orientations: np.ndarray | None = None,
+    stamp: Stamp = Stamp(),
+    frame_id: str = "world",
+    step_s: float = 1.0,
+) -> bytes:
     """MultiDOFJointTrajectory CDR bytes of a forecast (see :func:`write_forecast`)."""
     return write_forecast(CdrWriter(), positions, orientations, stamp, frame_id, step_s).bytes()
 

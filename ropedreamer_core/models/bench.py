@@ -90,7 +90,10 @@ def benchmark_model(
             result["rollout_latent_ms"] = 1e3 * _median_seconds(lambda: model.imagine(start, plan), 5, 2, device)
         result["rollout_ms"] = 1e3 * _median_seconds(lambda: model.rollout(start, plan), 5, 2, device)
         result["rollout_points_ms"] = 1e3 * _median_seconds(
-            lambda: to_points(model.rollout(start, plan).float(), config.representation, config.link_length_m), 5, 2, device
+            lambda: to_points(model.rollout(start, plan).float(), config.representation, config.link_length_m),
+            5,
+            2,
+            device,
         )
     if train_batches:
         model.train()

@@ -95,7 +95,8 @@ def read_checkpoint_dict(path: str | os.PathLike) -> dict:
         raise CheckpointError(f"{path} is a torch file but not a RopeDreamer checkpoint")
     if payload.get("format_version", 0) > FORMAT_VERSION:
         raise CheckpointError(
-            f"{path} has checkpoint format {payload['format_version']}, newer than this version reads ({FORMAT_VERSION})"
+            f"{path} has checkpoint format {payload['format_version']}, "
+            f"newer than this version reads ({FORMAT_VERSION})"
         )
     if payload.get("kind") not in FAMILIES:
         raise CheckpointError(f"{path} holds an unknown model kind {payload.get('kind')!r}")

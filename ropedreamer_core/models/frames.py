@@ -73,6 +73,8 @@ def mirror_y(points: torch.Tensor, actions: torch.Tensor, which: torch.Tensor) -
     ``actions (B, T, 3)`` ``[segment, dx, dy]`` (dy negated). The table scene is symmetric under
     this reflection, so a mirrored window is another valid trajectory (crossings change sign)."""
     sign = torch.where(which, -1.0, 1.0).to(points.dtype)
-    points = torch.cat([points[..., :1], points[..., 1:2] * sign.reshape((-1,) + (1,) * (points.ndim - 1)), points[..., 2:]], dim=-1)
+    points = torch.cat(
+        [points[..., :1], points[..., 1:2] * sign.reshape((-1,) + (1,) * (points.ndim - 1)), points[..., 2:]], dim=-1
+    )
     actions = torch.cat([actions[..., :2], actions[..., 2:] * sign.reshape((-1,) + (1,) * (actions.ndim - 1))], dim=-1)
     return points, actions

@@ -53,8 +53,12 @@ class GANet(OneStepModel):
         self.particle_encoder = mlp(self.features_per_segment, c.d_hidden, c.d_model, n_hidden=1)
         self.segment_embedding = nn.Embedding(c.n_segments, c.d_model)
         self.interaction = mlp(2 * c.d_model, c.d_hidden, c.d_model, n_hidden=1)
-        layer = nn.TransformerEncoderLayer(c.d_model, c.heads, c.d_hidden, dropout=0.0, batch_first=True, norm_first=True)
-        self.transformer = nn.TransformerEncoder(layer, c.layers, norm=nn.LayerNorm(c.d_model), enable_nested_tensor=False)
+        layer = nn.TransformerEncoderLayer(
+            c.d_model, c.heads, c.d_hidden, dropout=0.0, batch_first=True, norm_first=True
+        )
+        self.transformer = nn.TransformerEncoder(
+            layer, c.layers, norm=nn.LayerNorm(c.d_model), enable_nested_tensor=False
+        )
         self.action_encoder = mlp(2, c.d_hidden, c.d_model, n_hidden=1)
         self.attention = nn.MultiheadAttention(c.d_model, c.heads, batch_first=True)
         self.decoder = mlp(2 * c.d_model, c.d_hidden, token_size(c.representation), n_hidden=1)

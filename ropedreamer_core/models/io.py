@@ -70,7 +70,9 @@ class ModelIO:
     def check_points(self, points) -> torch.Tensor:
         points = as_tensor(points, self.device)
         if points.shape[-2:] != (self.config.n_segments, 3):
-            raise ValueError(f"the model is for ropes of {self.config.n_segments} points, got points of shape {tuple(points.shape)}")
+            raise ValueError(
+                f"the model is for ropes of {self.config.n_segments} points, got points of shape {tuple(points.shape)}"
+            )
         return points
 
     def frame(self, first_points: torch.Tensor) -> WindowFrame:
@@ -102,7 +104,9 @@ class ModelIO:
     # ---------------------------------------------------------------- outputs
     def frame_points(self, states: torch.Tensor) -> torch.Tensor:
         """Normalised state vectors ``(..., D)`` -> rope points ``(..., L, 3)`` [m] in their window frame."""
-        return to_points(self.normalizer.denormalize_state(states), self.config.representation, self.config.link_length_m)
+        return to_points(
+            self.normalizer.denormalize_state(states), self.config.representation, self.config.link_length_m
+        )
 
     def decode(self, states: torch.Tensor, frame: WindowFrame) -> torch.Tensor:
         """Normalised state vectors ``(B, ..., D)`` -> world points ``(B, ..., L, 3)`` [m]."""

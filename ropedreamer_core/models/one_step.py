@@ -89,7 +89,10 @@ class OneStepModel(nn.Module):
     def observe(self, states: torch.Tensor, actions: torch.Tensor) -> Observed:
         """Keep ``states (B, T, D)``; ``actions (B, T-1, 3)`` are checked, not needed."""
         if actions.shape[:2] != (states.shape[0], states.shape[1] - 1):
-            raise ValueError(f"{states.shape[1]} states need {states.shape[1] - 1} actions, got actions of shape {tuple(actions.shape)}")
+            raise ValueError(
+                f"{states.shape[1]} states need {states.shape[1] - 1} actions, "
+                f"got actions of shape {tuple(actions.shape)}"
+            )
         return Observed(states)
 
     def rollout(self, start: History, actions: torch.Tensor) -> torch.Tensor:

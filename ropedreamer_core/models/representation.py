@@ -58,7 +58,9 @@ def to_poses(vectors: torch.Tensor, kind: str, link_length_m: float) -> tuple[to
         return kinematics.decode_with_frames(vectors, link_length_m)
     points = to_points(vectors, kind, link_length_m)
     links = points[..., 1:, :] - points[..., :-1, :]
-    return points, kinematics.swing_from_x(links / torch.linalg.vector_norm(links, dim=-1, keepdim=True).clamp_min(1e-12))
+    return points, kinematics.swing_from_x(
+        links / torch.linalg.vector_norm(links, dim=-1, keepdim=True).clamp_min(1e-12)
+    )
 
 
 def to_tokens(vectors: torch.Tensor, kind: str) -> torch.Tensor:

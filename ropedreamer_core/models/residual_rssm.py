@@ -142,7 +142,9 @@ class ResidualRSSM(RSSM):
         anchor = points.gather(1, at_held).squeeze(1) + shift
         if self.config.grasp_width:  # the held point and its neighbours follow the gripper in the candidate
             offset = torch.arange(points.shape[1], device=points.device) - held[:, None]
-            bump = torch.exp(-0.5 * (offset / self.config.grasp_width).square()).to(delta.dtype).unsqueeze(-1)  # (B, L, 1)
+            bump = (
+                torch.exp(-0.5 * (offset / self.config.grasp_width).square()).to(delta.dtype).unsqueeze(-1)
+            )  # (B, L, 1)
             delta = delta + bump * (shift - delta.gather(1, at_held).squeeze(1)).unsqueeze(1)
         return project_onto_rope(points + delta, held, anchor, self.config.link_length).flatten(-2)
 
@@ -157,4 +159,3 @@ class ResidualRSSM(RSSM):
             state = self.step_state(latent.h, latent.z, state, actions[:, t])
             states.append(state)
         return torch.stack(states, dim=1)
-

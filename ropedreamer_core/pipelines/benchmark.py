@@ -56,8 +56,20 @@ SCALES = {
         trajectories=10_000,
         minutes=0.0,
         models=(
-            "rssm-s", "rssm-m", "rssm-l", "rssm-det-s", "ganet-xs", "ganet-s", "ganet-m", "ganet-l1", "ganet-l2",
-            "ganet-xl", "ganet-quat-xs", "inbilstm-s", "inbilstm-m", "inbilstm-l",
+            "rssm-s",
+            "rssm-m",
+            "rssm-l",
+            "rssm-det-s",
+            "ganet-xs",
+            "ganet-s",
+            "ganet-m",
+            "ganet-l1",
+            "ganet-l2",
+            "ganet-xl",
+            "ganet-quat-xs",
+            "inbilstm-s",
+            "inbilstm-m",
+            "inbilstm-l",
         ),
     ),  # fmt: skip
 }
@@ -76,7 +88,12 @@ def run_benchmark(
     for name in config.models:
         run = out / "runs" / name
         bar = progress_bar(f"train {name}", "batch")
-        record = train(data, run, TrainConfig(model=name, epochs=config.epochs, max_minutes=config.minutes, seed=config.seed), progress=bar)
+        record = train(
+            data,
+            run,
+            TrainConfig(model=name, epochs=config.epochs, max_minutes=config.minutes, seed=config.seed),
+            progress=bar,
+        )
         bar.close()
         best = min(record["history"], key=lambda row: row["val_loss"])
         budget[name] = {
@@ -86,7 +103,13 @@ def run_benchmark(
             "minutes": round(sum(row["epoch_seconds"] for row in record["history"]) / 60, 2),
             "train_windows_per_s": round(best["windows_per_s"], 2),
         }
-    report = evaluate(data, [str(out / "runs" / name / BEST) for name in config.models], out / "report", max_rollouts=config.rollouts, progress=progress_bar("evaluate", "model"))
+    report = evaluate(
+        data,
+        [str(out / "runs" / name / BEST) for name in config.models],
+        out / "report",
+        max_rollouts=config.rollouts,
+        progress=progress_bar("evaluate", "model"),
+    )
     summary = {
         "config": dataclasses.asdict(config),
         "data": str(data),
@@ -95,7 +118,9 @@ def run_benchmark(
         "report": str(out / "report"),
     }
     (out / "benchmark.json").write_text(json.dumps(summary, indent=1) + "\n")
-    (out / "benchmark.md").write_text(budget_table(config, n_trajectories, budget) + "\n" + (out / "report" / "report.md").read_text())
+    (out / "benchmark.md").write_text(
+        budget_table(config, n_trajectories, budget) + "\n" + (out / "report" / "report.md").read_text()
+    )
     return {**summary, "rollouts": report["rollouts"]}
 
 
@@ -108,7 +133,9 @@ def _prepare_dataset(config: BenchmarkConfig, data: Path, workers: int) -> int:
         manifest = {}
     if not manifest.get("complete"):
         bar = progress_bar("generate", "trajectory")
-        manifest = generate_dataset(GenerationSpec(config.trajectories, seed=config.seed), data, workers=workers, progress=bar)
+        manifest = generate_dataset(
+            GenerationSpec(config.trajectories, seed=config.seed), data, workers=workers, progress=bar
+        )
         bar.close()
     return sum(len(indices) for indices in manifest["split"].values())
 
@@ -124,5 +151,8 @@ def budget_table(config: BenchmarkConfig, n_trajectories: int, budget: dict) -> 
         "|---|---|---|---|---|---|",
     ]
     for name, b in budget.items():
-        lines.append(f"| {name} | {b['epochs']} | {b['best_epoch']} | {b['minutes']:.1f} | {b['train_windows_per_s']:.1f} | {b['finished']} |")
+        lines.append(
+            f"| {name} | {b['epochs']} | {b['best_epoch']} | "
+            f"{b['minutes']:.1f} | {b['train_windows_per_s']:.1f} | {b['finished']} |"
+        )
     return "\n".join(lines) + "\n"

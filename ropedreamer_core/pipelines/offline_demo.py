@@ -46,7 +46,9 @@ def run_demo(out: Path, trajectories: int = 10, workers: int = 2, seed: int = 0)
     stats = crossing_statistics(dataset.states)
     counts = count_crossings(dataset.states[0])
     steps = [0, int(np.argmax(counts)), dataset.states.shape[1] - 1]
-    plot_rope_states([dataset.states[0, t] for t in steps], [f"trajectory 0, step {t}" for t in steps], out / "rope_states.png")
+    plot_rope_states(
+        [dataset.states[0, t] for t in steps], [f"trajectory 0, step {t}" for t in steps], out / "rope_states.png"
+    )
 
     print(f"[3/4] training {DEMO_TRAINING.model} for {DEMO_TRAINING.epochs} epochs ...", flush=True)
     train_start = time.perf_counter()
@@ -61,7 +63,9 @@ def run_demo(out: Path, trajectories: int = 10, workers: int = 2, seed: int = 0)
     starts = rollout_starts(len(states), states.shape[1], WARMUP, HORIZON, stride=10)
     predicted, truth = open_loop_forecasts(forecaster, states, actions, starts)
     rmse = rmse_mm(predicted, truth)
-    plot_rmse_per_step({"RopeDreamer tiny (demo training)": rmse}, out / "rmse_per_step.png", title="open-loop RMSE, test split")
+    plot_rmse_per_step(
+        {"RopeDreamer tiny (demo training)": rmse}, out / "rmse_per_step.png", title="open-loop RMSE, test split"
+    )
     plot_forecast_overlay(truth[0], {"RopeDreamer tiny": predicted[0]}, [1, 10, 20, 50], out / "forecast_overlay.png")
     summary = {
         "trajectories": trajectories,
@@ -74,7 +78,10 @@ def run_demo(out: Path, trajectories: int = 10, workers: int = 2, seed: int = 0)
         "best_validation_loss": round(record["best_val"], 3),
         "test_rollouts": int(len(starts)),
         "rmse_mm_at_step": {str(s): round(float(rmse[:, s - 1].mean()), 1) for s in (1, 10, 50)},
-        "figures": [str(out / name) for name in ("rope_states.png", "run/loss_curves.png", "rmse_per_step.png", "forecast_overlay.png")],
+        "figures": [
+            str(out / name)
+            for name in ("rope_states.png", "run/loss_curves.png", "rmse_per_step.png", "forecast_overlay.png")
+        ],
         "total_wall_s": round(time.perf_counter() - start, 1),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")

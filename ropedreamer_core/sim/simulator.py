@@ -219,7 +219,9 @@ class RopeSimulator:
             raise SimulationUnstable(f"non-finite state at t={self.data.time:.3f} s")
         speed = float(np.max(np.abs(self.data.cvel[self._body_ids, 3:])))
         if speed > MAX_SPEED_M_S:
-            raise SimulationUnstable(f"body speed {speed:.2f} m/s above {MAX_SPEED_M_S} m/s at t={self.data.time:.3f} s")
+            raise SimulationUnstable(
+                f"body speed {speed:.2f} m/s above {MAX_SPEED_M_S} m/s at t={self.data.time:.3f} s"
+            )
         points = self.points()
         if np.max(np.abs(points[:, :2])) > WORKSPACE_HALF_WIDTH_M or np.min(points[:, 2]) < -self.scene.radius_m:
             raise SimulationUnstable(f"rope left the workspace or fell through the table at t={self.data.time:.3f} s")

@@ -24,7 +24,13 @@ import torch
 
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
-from ropedreamer_core.models.checkpoint import Checkpoint, CheckpointError, load_checkpoint, read_checkpoint_dict, save_checkpoint
+from ropedreamer_core.models.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    load_checkpoint,
+    read_checkpoint_dict,
+    save_checkpoint,
+)
 from ropedreamer_core.models.frames import mirror_y
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import build_model, model_config
@@ -142,7 +148,9 @@ def choose_device(device: str = "auto") -> torch.device:
     return torch.device(device)
 
 
-def window_inputs(io: ModelIO, split: Split, rows: np.ndarray, window: int, mirrored: np.ndarray | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def window_inputs(
+    io: ModelIO, split: Split, rows: np.ndarray, window: int, mirrored: np.ndarray | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Windows ``rows`` of ``split`` as the model sees them (:meth:`ModelIO.encode`): normalised
     state vectors ``(n, window, D)`` and actions ``(n, window - 1, 3)``; windows where
     ``mirrored (n,)`` is true are reflected y -> -y first."""
@@ -159,7 +167,9 @@ def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
 
 
 @torch.no_grad()
-def validation_loss(model: torch.nn.Module, io: ModelIO, split: Split, window: int, batch_size: int) -> dict[str, float]:
+def validation_loss(
+    model: torch.nn.Module, io: ModelIO, split: Split, window: int, batch_size: int
+) -> dict[str, float]:
     """Mean loss parts over the fixed validation windows (eval mode: no sampling)."""
     model.eval()
     rows = fixed_windows(split.points.shape[0], split.points.shape[1], window)
@@ -217,22 +227,36 @@ def train(
         raise ValueError(f"window of {config.window} states is longer than the trajectories ({n_states} states)")
     if dataset.split("val").size == 0 or dataset.split("train").size == 0:
         raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
-    overrides = {k: getattr(config, k) for k in ("loss_space", "frame", "direction_loss_weight") if getattr(config, k) is not None}
+    overrides = {
+        k: getattr(config, k)
+        for k in ("loss_space", "frame", "direction_loss_weight")
+        if getattr(config, k) is not None
+    }
     overrides["pred_horizon"] = config.pred_horizon
     source = _init_checkpoint(config, dataset.n_segments, dataset.link_length_m) if config.init else None
     if source is not None:  # fine-tuning: the checkpoint's model, with this run's training objective
         if overrides.get("frame", source.model.config.frame) != source.model.config.frame:
-            raise ValueError(f"--init {config.init} works in the {source.model.config.frame} frame; fine-tuning cannot change it")
+            raise ValueError(
+                f"--init {config.init} works in the {source.model.config.frame} frame; fine-tuning cannot change it"
+            )
         model_cfg = dataclasses.replace(source.model.config, **overrides)
     else:
         model_cfg = model_config(config.model, dataset.n_segments, dataset.link_length_m, **overrides)
     if config.window < model_cfg.min_window:
-        raise ValueError(f"{config.model} needs windows of at least {model_cfg.min_window} states for pred_horizon {config.pred_horizon}")
+        raise ValueError(
+            f"{config.model} needs windows of at least {model_cfg.min_window} states "
+            f"for pred_horizon {config.pred_horizon}"
+        )
     train_split, val_split = Split.of(dataset, "train"), Split.of(dataset, "val")
     if config.train_trajectories:
         if config.train_trajectories > train_split.points.shape[0]:
-            raise ValueError(f"{data_dir} has {train_split.points.shape[0]} training trajectories, fewer than {config.train_trajectories}")
-        train_split = Split(train_split.points[: config.train_trajectories], train_split.actions[: config.train_trajectories])
+            raise ValueError(
+                f"{data_dir} has {train_split.points.shape[0]} training trajectories, "
+                f"fewer than {config.train_trajectories}"
+            )
+        train_split = Split(
+            train_split.points[: config.train_trajectories], train_split.actions[: config.train_trajectories]
+        )
     torch.manual_seed(config.seed)
     model = build_model(model_cfg)
     if source is not None:
@@ -243,7 +267,11 @@ def train(
     train_split, val_split, io, model = train_split.to(dev), val_split.to(dev), io.to(dev), model.to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     error = io.error()
-    data_record = {"manifest_hash": manifest_hash(dataset.manifest), "path": str(data_dir), "n_trajectories": int(dataset.states.shape[0])}
+    data_record = {
+        "manifest_hash": manifest_hash(dataset.manifest),
+        "path": str(data_dir),
+        "n_trajectories": int(dataset.states.shape[0]),
+    }
     state = {"epoch": 0, "history": [], "best_val": float("inf"), "bad_epochs": 0, "finished": ""}
 
     if (out / LAST).exists():
@@ -255,7 +283,13 @@ def train(
 
     metrics = _Metrics(out)
     n_train = train_split.points.shape[0]
-    per_epoch = len(_batches(epoch_windows(n_train, n_states, config.window, np.random.default_rng(0)), config.batch_size, config.max_batches_per_epoch))
+    per_epoch = len(
+        _batches(
+            epoch_windows(n_train, n_states, config.window, np.random.default_rng(0)),
+            config.batch_size,
+            config.max_batches_per_epoch,
+        )
+    )
     total, done = per_epoch * config.epochs, per_epoch * state["epoch"]
     for epoch in range(state["epoch"], config.epochs):
         rng = np.random.default_rng([config.seed, epoch])
@@ -265,7 +299,9 @@ def train(
         model.train()
         start, sums, count = time.perf_counter(), {}, 0
         for i, batch in enumerate(_batches(rows, config.batch_size, config.max_batches_per_epoch)):
-            flips = mirrored[i * config.batch_size : i * config.batch_size + len(batch)] if mirrored is not None else None
+            flips = (
+                mirrored[i * config.batch_size : i * config.batch_size + len(batch)] if mirrored is not None else None
+            )
             for group in optimizer.param_groups:
                 group["lr"] = config.learning_rate(done, total)
             with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=config.precision == "bf16"):
@@ -279,10 +315,16 @@ def train(
             count += len(batch)
             done += 1
             if progress:
-                progress(done, total, {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", "val": f"{state['best_val']:.3g}"})
+                progress(
+                    done, total, {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", "val": f"{state['best_val']:.3g}"}
+                )
         seconds = time.perf_counter() - start
         val = validation_loss(model, io, val_split, config.window, config.batch_size)
-        row = {"epoch": epoch + 1, **{f"train_{k}": v / count for k, v in sums.items()}, **{f"val_{k}": v for k, v in val.items()}}
+        row = {
+            "epoch": epoch + 1,
+            **{f"train_{k}": v / count for k, v in sums.items()},
+            **{f"val_{k}": v for k, v in val.items()},
+        }
         row.update(seconds=seconds, windows_per_s=count / seconds, epoch_seconds=time.perf_counter() - start)
         state["history"].append(row)
         state["epoch"] = epoch + 1
@@ -301,7 +343,9 @@ def train(
         training = _record(config, state)
         if improved:
             save_checkpoint(out / BEST, config.model, model, io, data_record, training)
-        save_checkpoint(out / LAST, config.model, model, io, data_record, {**training, "optimizer": optimizer.state_dict()})
+        save_checkpoint(
+            out / LAST, config.model, model, io, data_record, {**training, "optimizer": optimizer.state_dict()}
+        )
         log.info("epoch %d: train %.4g val %.4g (%.1f s)", epoch + 1, row["train_loss"], val["loss"], seconds)
         if state["finished"]:
             break
@@ -334,10 +378,15 @@ def _init_checkpoint(config: TrainConfig, n_segments: int, link_length_m: float)
 
 
 def _record(config: TrainConfig, state: dict) -> dict:
-    return {"config": dataclasses.asdict(config), **{k: state[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")}}
+    return {
+        "config": dataclasses.asdict(config),
+        **{k: state[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")},
+    }
 
 
-def _resume(path: Path, config: TrainConfig, data_record: dict, model: torch.nn.Module, optimizer: torch.optim.Optimizer) -> dict:
+def _resume(
+    path: Path, config: TrainConfig, data_record: dict, model: torch.nn.Module, optimizer: torch.optim.Optimizer
+) -> dict:
     payload = read_checkpoint_dict(path)
     saved = payload["training"]
     changed = sorted(
@@ -350,6 +399,10 @@ def _resume(path: Path, config: TrainConfig, data_record: dict, model: torch.nn.
     model.load_state_dict(payload["state_dict"])
     optimizer.load_state_dict(saved["optimizer"])
     state = {k: saved[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")}
-    if state["epoch"] < config.epochs and state["bad_epochs"] < config.patience and not _budget_spent(state["history"], config.max_minutes):
+    if (
+        state["epoch"] < config.epochs
+        and state["bad_epochs"] < config.patience
+        and not _budget_spent(state["history"], config.max_minutes)
+    ):
         state["finished"] = ""  # stopping settings were raised: go on
     return state

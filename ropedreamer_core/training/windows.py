@@ -28,7 +28,9 @@ def fixed_windows(n_trajectories: int, n_states: int, window: int) -> np.ndarray
     )
 
 
-def gather(states: torch.Tensor, actions: torch.Tensor, rows: np.ndarray, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+def gather(
+    states: torch.Tensor, actions: torch.Tensor, rows: np.ndarray, window: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """From ``states (N, T+1, D)`` and ``actions (N, T, 3)``, the windows of index ``rows``:
     ``states (n, window, D)`` and ``actions (n, window - 1, 3)``."""
     rows = torch.from_numpy(rows).to(states.device)

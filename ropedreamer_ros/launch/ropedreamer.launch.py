@@ -1,7 +1,7 @@
 """Start sim, predictor and recorder with config/ropedreamer.yaml.
 
-    ros2 launch ropedreamer_ros ropedreamer.launch.py                      # the shipped checkpoint
-    ros2 launch ropedreamer_ros ropedreamer.launch.py checkpoint:=/path/to/best.pt rviz:=true
+ros2 launch ropedreamer_ros ropedreamer.launch.py                      # the shipped checkpoint
+ros2 launch ropedreamer_ros ropedreamer.launch.py checkpoint:=/path/to/best.pt rviz:=true
 """
 
 from pathlib import Path
@@ -20,8 +20,12 @@ def generate_launch_description() -> LaunchDescription:
     checkpoint = LaunchConfiguration("checkpoint")
     return LaunchDescription(
         [
-            DeclareLaunchArgument("checkpoint", default_value="", description="RopeDreamer checkpoint (.pt); empty: the shipped one"),
-            DeclareLaunchArgument("bag", default_value="", description="bag directory for the recorder (default rope_<date>_<time>)"),
+            DeclareLaunchArgument(
+                "checkpoint", default_value="", description="RopeDreamer checkpoint (.pt); empty: the shipped one"
+            ),
+            DeclareLaunchArgument(
+                "bag", default_value="", description="bag directory for the recorder (default rope_<date>_<time>)"
+            ),
             DeclareLaunchArgument("rviz", default_value="false", description="also start RViz with the rope view"),
             Node(package="ropedreamer_ros", executable="sim", name="rope_sim", parameters=[params], output="screen"),
             Node(

@@ -55,7 +55,9 @@ def main() -> None:
     args.checkpoint = args.checkpoint or str(default_checkpoint())
     config = load_checkpoint(args.checkpoint).model.config
     work = Path(tempfile.mkdtemp(prefix="ropedreamer_bench_"))
-    predictor = start_installed_node("predictor", {"checkpoint": args.checkpoint, "horizon": args.horizon}, work / "predictor.log")
+    predictor = start_installed_node(
+        "predictor", {"checkpoint": args.checkpoint, "horizon": args.horizon}, work / "predictor.log"
+    )
     recorder = start_installed_node("recorder", {"output_dir": str(work / "bag")}, work / "recorder.log")
     rclpy.init()
     node = rclpy.create_node("ropedreamer_bench")
@@ -63,10 +65,24 @@ def main() -> None:
         _wait_for(work / "predictor.log", "ready for ropes", predictor)
         _wait_for(work / "recorder.log", "recording", recorder)
         received: list[float] = []
-        node.create_subscription(MultiDOFJointTrajectory, "/rope/forecast", lambda b: (decode_forecast(b), received.append(time.perf_counter())), 10, raw=True)
-        state_pub = node.create_publisher(PoseArray, "/rope/state", QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(
+            MultiDOFJointTrajectory,
+            "/rope/forecast",
+            lambda b: (decode_forecast(b), received.append(time.perf_counter())),
+            10,
+            raw=True,
+        )
+        state_pub = node.create_publisher(
+            PoseArray, "/rope/state", QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        )
         plan_pub = node.create_publisher(Float64MultiArray, "/rope/action", 10)
-        rope = np.column_stack([config.link_length_m * np.arange(config.n_segments), np.zeros(config.n_segments), np.full(config.n_segments, 0.005)])
+        rope = np.column_stack(
+            [
+                config.link_length_m * np.arange(config.n_segments),
+                np.zeros(config.n_segments),
+                np.full(config.n_segments, 0.005),
+            ]
+        )
         rng = np.random.default_rng(0)
         while node.count_subscribers("/rope/action") < 2 or node.count_subscribers("/rope/state") < 2:
             rclpy.spin_once(node, timeout_sec=0.05)
@@ -76,7 +92,9 @@ def main() -> None:
         latencies = []
         for _ in range(args.plans + 5):
             heading = rng.uniform(0, 2 * np.pi, args.horizon)
-            plan = np.column_stack([np.full(args.horizon, config.n_segments // 2), 0.05 * np.cos(heading), 0.05 * np.sin(heading)])
+            plan = np.column_stack(
+                [np.full(args.horizon, config.n_segments // 2), 0.05 * np.cos(heading), 0.05 * np.sin(heading)]
+            )
             before = len(received)
             sent = time.perf_counter()
             plan_pub.publish(encode_action_plan(plan))
@@ -84,8 +102,12 @@ def main() -> None:
                 rclpy.spin_once(node, timeout_sec=0.01)
             latencies.append(1e3 * (received[-1] - sent))
         latencies = latencies[5:]  # warm-up
-        print(f"forecast latency, {args.horizon}-action plan, {config.n_segments}-point rope, {Path(args.checkpoint).name}: "
-              f"median {statistics.median(latencies):.1f} ms, p90 {np.percentile(latencies, 90):.1f} ms over {len(latencies)} plans")
+        print(
+            f"forecast latency, {args.horizon}-action plan, "
+            f"{config.n_segments}-point rope, {Path(args.checkpoint).name}: "
+            f"median {statistics.median(latencies):.1f} ms, "
+            f"p90 {np.percentile(latencies, 90):.1f} ms over {len(latencies)} plans"
+        )
 
         data = encode_pose_array(rope)
         phases = []
@@ -113,7 +135,10 @@ def main() -> None:
     for i, (rate, sent, begin, end) in enumerate(phases):
         until = phases[i + 1][2] if i + 1 < len(phases) else end + 3_000_000_000  # the 1 s pause before the next rate
         got = int(((times >= begin) & (times < until)).sum())
-        print(f"recorder at {rate} msg/s: {got} of {sent} PoseArray messages in the bag ({sent - got} lost); bag {work / 'bag'}")
+        print(
+            f"recorder at {rate} msg/s: {got} of {sent} PoseArray messages in the bag "
+            f"({sent - got} lost); bag {work / 'bag'}"
+        )
 
 
 if __name__ == "__main__":

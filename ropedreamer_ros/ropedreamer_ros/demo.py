@@ -60,16 +60,35 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     bag = out / "bag"
     if bag.exists():
         raise DemoError(f"{bag} exists already; remove it or choose another --out")
-    print(f"[1/5] starting sim ({config.n_segments} segments), predictor ({checkpoint}) and recorder on localhost, ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} ...", flush=True)
+    print(
+        f"[1/5] starting sim ({config.n_segments} segments), predictor ({checkpoint}) and recorder on localhost, "
+        f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} ...",
+        flush=True,
+    )
     nodes = {
         "recorder": _node("recorder", {"output_dir": str(bag)}, out),
-        "sim": _node("sim", {"segments": config.n_segments, "link_length_m": config.link_length_m, "grasp_segment": grasp, "state_rate_hz": 2.0}, out),
+        "sim": _node(
+            "sim",
+            {
+                "segments": config.n_segments,
+                "link_length_m": config.link_length_m,
+                "grasp_segment": grasp,
+                "state_rate_hz": 2.0,
+            },
+            out,
+        ),
         "predictor": _node("predictor", {"checkpoint": checkpoint, "horizon": HORIZON}, out),
     }
     rclpy.init()
     probe = rclpy.create_node("ropedreamer_demo")
     forecasts, executed = [], []
-    probe.create_subscription(MultiDOFJointTrajectory, "/rope/forecast", lambda b: forecasts.append((time.perf_counter(), decode_forecast(b))), 10, raw=True)
+    probe.create_subscription(
+        MultiDOFJointTrajectory,
+        "/rope/forecast",
+        lambda b: forecasts.append((time.perf_counter(), decode_forecast(b))),
+        10,
+        raw=True,
+    )
     probe.create_subscription(Float64MultiArray, "/rope/executed_action", lambda m: executed.append(list(m.data)), 100)
     probe.create_subscription(PoseArray, "/rope/state", lambda b: None, 10, raw=True)
     plans = probe.create_publisher(Float64MultiArray, "/rope/action", 10)
@@ -103,7 +122,10 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
         plan, sent = send(HORIZON)
         spin_until(lambda: len(forecasts) >= 2, "the forecast")
         latency_ms = 1e3 * (forecasts[1][0] - sent)
-        print(f"      forecast of {HORIZON} steps received {latency_ms:.0f} ms after the plan; executing it ...", flush=True)
+        print(
+            f"      forecast of {HORIZON} steps received {latency_ms:.0f} ms after the plan; executing it ...",
+            flush=True,
+        )
         spin_until(lambda: len(executed) >= WARMUP + HORIZON, "the executed plan", timeout_s=300)
         time.sleep(1.5)  # last states reach the recorder
     finally:
@@ -135,7 +157,13 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     else:
         raise DemoError("the forecast's start state is not in the recorded trajectory")
     steps = [s for s in (1, 10, 25, 50) if s <= len(truth)]
-    plot_forecast_overlay(truth, {f"{Path(checkpoint).parent.name} forecast": forecast.positions[: len(truth)]}, steps, out / "forecast_vs_truth.png", title="forecast (from the state before the plan) vs what the sim did")
+    plot_forecast_overlay(
+        truth,
+        {f"{Path(checkpoint).parent.name} forecast": forecast.positions[: len(truth)]},
+        steps,
+        out / "forecast_vs_truth.png",
+        title="forecast (from the state before the plan) vs what the sim did",
+    )
     rmse = score["rmse_mm_mean"]
     summary = {
         "checkpoint": checkpoint,
@@ -143,7 +171,9 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
         "forecasts_scored": score["scored"],
         "plan_actions": HORIZON,
         "rmse_mm_at_step": {str(s): round(rmse[s - 1], 1) for s in (1, 10, 50) if s <= len(rmse)},
-        "topology_accuracy_at_step": {str(s): score["topology_accuracy"][s - 1] for s in (1, 10, 30, 50) if s <= len(rmse)},
+        "topology_accuracy_at_step": {
+            str(s): score["topology_accuracy"][s - 1] for s in (1, 10, 30, 50) if s <= len(rmse)
+        },
         "forecast_latency_ms": round(latency_ms, 1),
         "wall_s": round(time.perf_counter() - start, 1),
         "figures": [str(out / n) for n in ("rmse_per_step.png", "topology_per_step.png", "forecast_vs_truth.png")],

@@ -22,7 +22,12 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ropedreamer_core.history import ObservationHistory
-from ropedreamer_core.messages.codec import decode_executed_action, decode_float64_multiarray, decode_pose_array, encode_forecast
+from ropedreamer_core.messages.codec import (
+    decode_executed_action,
+    decode_float64_multiarray,
+    decode_pose_array,
+    encode_forecast,
+)
 from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
 from ropedreamer_core.plans import check_rope_state, parse_action_plan
 from ropedreamer_ros.runner import StartupError, run
@@ -42,7 +47,9 @@ class PredictorNode(Node):
         self.max_step_m = self.declare_parameter("max_step_m", 0.1).value
         self.link_tolerance = self.declare_parameter("link_tolerance", 0.1).value
         self.frame_id = self.declare_parameter("frame_id", "world").value
-        torch.set_num_threads(self.declare_parameter("threads", 1).value)  # batch-1 inference: 1 is as fast, and leaves the sim a core
+        torch.set_num_threads(
+            self.declare_parameter("threads", 1).value
+        )  # batch-1 inference: 1 is as fast, and leaves the sim a core
         try:
             if not path:
                 from ropedreamer_core.pretrained import default_checkpoint
@@ -58,14 +65,18 @@ class PredictorNode(Node):
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, "/rope/forecast", QOS_DEPTH)
         self.marker_pub = self.create_publisher(MarkerArray, "/rope/forecast/markers", QOS_DEPTH)
         self.create_subscription(PoseArray, "/rope/state", self.on_state, TRAJECTORY_QOS_DEPTH, raw=True)
-        self.create_subscription(Float64MultiArray, "/rope/executed_action", self.on_executed, TRAJECTORY_QOS_DEPTH, raw=True)
+        self.create_subscription(
+            Float64MultiArray, "/rope/executed_action", self.on_executed, TRAJECTORY_QOS_DEPTH, raw=True
+        )
         self.create_subscription(Float64MultiArray, "/rope/action", self.on_plan, QOS_DEPTH, raw=True)
         self.get_logger().info(f"{checkpoint.name} from {path} ready for ropes of {self.n_points} points")
 
     def on_state(self, data: bytes) -> None:
         try:
             state = decode_pose_array(data)
-            positions = check_rope_state(state.positions, self.n_points, self.forecaster.link_length_m, self.link_tolerance)
+            positions = check_rope_state(
+                state.positions, self.n_points, self.forecaster.link_length_m, self.link_tolerance
+            )
         except ValueError as error:
             self.get_logger().warning(f"ignored a state on /rope/state: {error}")
             return
@@ -108,7 +119,6 @@ class PredictorNode(Node):
         if self.marker_pub.get_subscription_count() > 0:
             self.marker_pub.publish(forecast_markers(points, self.frame_id, window.stamp))
         self.get_logger().debug(f"forecast of {len(plan)} steps published {latency_ms:.1f} ms after the plan arrived")
-
 
     def _current_belief(self):
         """The belief of the current window, filtered once per change of the window."""

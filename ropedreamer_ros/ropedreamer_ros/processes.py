@@ -14,7 +14,9 @@ def start_installed_node(executable: str, params: dict, log: Path) -> subprocess
     ``-p name:=value`` ROS arguments, stdout and stderr into ``log``."""
     path = Path(sys.argv[0]).resolve().parent / executable
     args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
-    return subprocess.Popen(args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    return subprocess.Popen(
+        args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1")
+    )
 
 
 def wait_for_log(process: subprocess.Popen, log: Path, text: str, timeout_s: float) -> None:
@@ -22,7 +24,9 @@ def wait_for_log(process: subprocess.Popen, log: Path, text: str, timeout_s: flo
     deadline = time.monotonic() + timeout_s
     while text not in log.read_text():
         if process.poll() is not None:
-            raise RuntimeError(f"{log.stem} exited with status {process.returncode}: {log.read_text().strip().splitlines()[-1:]}")
+            raise RuntimeError(
+                f"{log.stem} exited with status {process.returncode}: {log.read_text().strip().splitlines()[-1:]}"
+            )
         if time.monotonic() > deadline:
             raise RuntimeError(f"{log.stem} did not log {text!r} within {timeout_s:.0f} s (see {log})")
         time.sleep(0.1)

@@ -69,7 +69,9 @@ class SimNode(Node):
         self._worker = threading.Thread(target=self._execute_plans, name="rope-sim", daemon=True)
         self._worker.start()
         self.publish_state()
-        self.get_logger().info(f"rope of {segments} segments ready, segment {grasp} held; waiting for plans on /rope/action")
+        self.get_logger().info(
+            f"rope of {segments} segments ready, segment {grasp} held; waiting for plans on /rope/action"
+        )
 
     def _encode_state(self, stamp: Stamp) -> bytes:
         orientations = self.sim.orientations()[:, [1, 2, 3, 0]]  # (w, x, y, z) -> ROS (x, y, z, w)
@@ -89,7 +91,9 @@ class SimNode(Node):
         try:
             self.plans.put_nowait(plan)
         except queue.Full:
-            self.get_logger().warning(f"plan queue full ({self.plans.maxsize} waiting): dropped a plan of {len(plan)} actions")
+            self.get_logger().warning(
+                f"plan queue full ({self.plans.maxsize} waiting): dropped a plan of {len(plan)} actions"
+            )
 
     def _execute_plans(self) -> None:
         while not self._stopping.is_set():

@@ -36,9 +36,22 @@ def ros_install(tmp_path_factory) -> Path:
     base = tmp_path_factory.mktemp("colcon")
     colcon = Path(sys.executable).parent / "colcon"
     result = subprocess.run(
-        [str(colcon), "--log-base", str(base / "log"), "build", "--base-paths", str(REPO / "ros2_ws" / "src"),
-         "--build-base", str(base / "build"), "--install-base", str(base / "install")],
-        cwd=base, capture_output=True, text=True, timeout=300,
+        [
+            str(colcon),
+            "--log-base",
+            str(base / "log"),
+            "build",
+            "--base-paths",
+            str(REPO / "ros2_ws" / "src"),
+            "--build-base",
+            str(base / "build"),
+            "--install-base",
+            str(base / "install"),
+        ],
+        cwd=base,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     return base / "install"
@@ -49,7 +62,9 @@ class NodeProcess:
 
     def __init__(self, install: Path, executable: str, params: dict, log_dir: Path):
         site = next((install / "ropedreamer_ros" / "lib").glob("python3*/site-packages"))
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]), PYTHONUNBUFFERED="1")
+        env = dict(
+            os.environ, PYTHONPATH=os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]), PYTHONUNBUFFERED="1"
+        )
         args = [str(install / "ropedreamer_ros" / "lib" / "ropedreamer_ros" / executable), "--ros-args"]
         for name, value in params.items():
             args += ["-p", f"{name}:={value}"]

@@ -46,7 +46,9 @@ def checkpoint(tmp_path) -> Path:
     state_mean[3::4] = 1.0  # identity link rotations
     normalizer = Normalizer(state_mean, torch.full((d,), 0.05), torch.full((2,), 0.05))
     path = tmp_path / "tiny10.pt"
-    save_checkpoint(path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0})
+    save_checkpoint(
+        path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0}
+    )
     return path
 
 
@@ -61,10 +63,16 @@ class Probe:
         self.rclpy = rclpy
         self.node = rclpy.create_node("probe")
         self.states, self.executed, self.forecasts = [], [], []
-        self.node.create_subscription(PoseArray, "/rope/state", self._on_state, 100, raw=True)  # a plan's burst: keep every message
+        self.node.create_subscription(
+            PoseArray, "/rope/state", self._on_state, 100, raw=True
+        )  # a plan's burst: keep every message
         self.node.create_subscription(Float64MultiArray, "/rope/executed_action", self._on_executed, 100)
         self.node.create_subscription(
-            MultiDOFJointTrajectory, "/rope/forecast", lambda b: self.forecasts.append((time.perf_counter(), decode_forecast(b))), 10, raw=True
+            MultiDOFJointTrajectory,
+            "/rope/forecast",
+            lambda b: self.forecasts.append((time.perf_counter(), decode_forecast(b))),
+            10,
+            raw=True,
         )
         self.plans = self.node.create_publisher(Float64MultiArray, "/rope/action", 10)
         self.fake_states = self.node.create_publisher(PoseArray, "/rope/state", 10)
@@ -105,9 +113,15 @@ def assert_rope_like(positions: np.ndarray) -> None:
 def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, tmp_path):
     bag = tmp_path / "bag"
     recorder = start_node("recorder", output_dir=str(bag))
-    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, grasp_segment=4)  # the plan moves segment 4: no regrasp
+    sim = start_node(
+        "sim", segments=SEGMENTS, state_rate_hz=5.0, grasp_segment=4
+    )  # the plan moves segment 4: no regrasp
     predictor = start_node("predictor", checkpoint=str(checkpoint))
-    for node, text in ((recorder, "recording"), (sim, "waiting for plans"), (predictor, "ready for ropes of 10 points")):
+    for node, text in (
+        (recorder, "recording"),
+        (sim, "waiting for plans"),
+        (predictor, "ready for ropes of 10 points"),
+    ):
         node.wait_for_log(text)
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/action", 3)  # sim, predictor, recorder
@@ -150,7 +164,9 @@ def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, 
         assert counts["/rope/action"] == ("std_msgs/msg/Float64MultiArray", 1)
         assert counts["/rope/forecast"] == ("trajectory_msgs/msg/MultiDOFJointTrajectory", 1)
         assert counts["/rope/state"][0] == "geometry_msgs/msg/PoseArray" and counts["/rope/state"][1] >= PLAN + 1
-        forecasts = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/rope/forecast"]
+        forecasts = [
+            reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages() if c.topic == "/rope/forecast"
+        ]
     assert len(forecasts[0].points) == PLAN and len(forecasts[0].points[0].transforms) == SEGMENTS
 
     # bag2data's pairing, checked transition by transition against the held point's motion
@@ -159,7 +175,12 @@ def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, 
     states, actions, _ = pairs.runs[0]
     assert np.array_equal(actions, plan)
     miss = [held_point_miss_m(states[k], states[k + 1], actions[k]) for k in range(PLAN)]
-    neighbour = [held_point_miss_m(states[k], states[k + 1], actions[k + d]) for k in range(PLAN) for d in (-1, 1) if 0 <= k + d < PLAN]
+    neighbour = [
+        held_point_miss_m(states[k], states[k + 1], actions[k + d])
+        for k in range(PLAN)
+        for d in (-1, 1)
+        if 0 <= k + d < PLAN
+    ]
     assert max(miss) < 2e-3 and min(neighbour) > 0.08
 
 
@@ -221,20 +242,38 @@ def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, 
         probe.fake_states.publish(data)
     probe.fake_states.publish(good)
     bad_executed = {
-        "ignored /rope/executed_action: an executed action is one row [segment, dx, dy], got 6 values": encode_action_plan(np.zeros((2, 3))),
+        (
+            "ignored /rope/executed_action: an executed action is one row [segment, dx, dy], got 6 values"
+        ): encode_action_plan(np.zeros((2, 3))),
         "ignored /rope/executed_action: action 0 holds NaN or inf": encode_action_plan(np.array([[3, np.nan, 0.0]])),
-        "ignored /rope/executed_action: action 0: segment 12 is not an integer in [0, 9]": encode_action_plan(np.array([[12, 0.0, 0.0]])),
+        "ignored /rope/executed_action: action 0: segment 12 is not an integer in [0, 9]": encode_action_plan(
+            np.array([[12, 0.0, 0.0]])
+        ),
     }
     for data in bad_executed.values():
         probe.fake_executed.publish(data)
     truncated = {  # cut-off CDR bytes on each topic a node reads
-        "ignored a state on /rope/state: sequence of 10 elements does not fit": (probe.fake_states, good[: len(good) // 2]),
-        "ignored a plan on /rope/action: message truncated": (probe.plans, encode_action_plan(np.array([[3, 0.0, 0.05]]))[:-4]),
-        "ignored /rope/executed_action: message truncated": (probe.fake_executed, encode_action_plan(np.array([[3, 0.0, 0.05]]))[:-4]),
+        "ignored a state on /rope/state: sequence of 10 elements does not fit": (
+            probe.fake_states,
+            good[: len(good) // 2],
+        ),
+        "ignored a plan on /rope/action: message truncated": (
+            probe.plans,
+            encode_action_plan(np.array([[3, 0.0, 0.05]]))[:-4],
+        ),
+        "ignored /rope/executed_action: message truncated": (
+            probe.fake_executed,
+            encode_action_plan(np.array([[3, 0.0, 0.05]]))[:-4],
+        ),
     }
     for publisher, data in truncated.values():
         publisher.publish(data)
-    for message in list(bad_plans) + ["needs 10 points", "NaN or inf positions", "not 10 mm"] + list(bad_executed) + list(truncated):
+    for message in (
+        list(bad_plans)
+        + ["needs 10 points", "NaN or inf positions", "not 10 mm"]
+        + list(bad_executed)
+        + list(truncated)
+    ):
         predictor.wait_for_log(message, timeout_s=15)
     for message in list(bad_plans) + ["ignored a plan on /rope/action: message truncated"]:
         sim.wait_for_log(message, timeout_s=15)
