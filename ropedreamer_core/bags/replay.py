@@ -63,7 +63,7 @@ def bags_to_dataset(
     return manifest_io.finalize(out, spec, 1, rope, extra={"replay": replay})
 
 
-def _forecast_truth(pairs: Transitions, stamp) -> tuple[np.ndarray, np.ndarray] | None:
+def forecast_truth(pairs: Transitions, stamp) -> tuple[np.ndarray, np.ndarray] | None:
     """States and actions that followed the state stamped ``stamp``: ``(H', L, 3)``, ``(H', 3)``."""
     for run_states, run_actions, stamps in pairs.runs:
         for i, s in enumerate(stamps):
@@ -85,7 +85,7 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     matches = np.full((len(bag.forecasts), horizon), np.nan)
     notes = list(bag.warnings)
     for k, (_, forecast) in enumerate(bag.forecasts):
-        found = _forecast_truth(pairs, forecast.stamp)
+        found = forecast_truth(pairs, forecast.stamp)
         if found is None:
             notes.append(
                 f"forecast {k}: its start state "

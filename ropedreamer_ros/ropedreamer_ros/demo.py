@@ -48,7 +48,7 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
     from ropedreamer_core.bags.reader import pair_transitions, read_rope_bag
-    from ropedreamer_core.bags.replay import score_bag
+    from ropedreamer_core.bags.replay import forecast_truth, score_bag
     from ropedreamer_core.messages.codec import decode_forecast
     from ropedreamer_core.models.checkpoint import load_checkpoint
     from ropedreamer_core.plots import plot_forecast_overlay
@@ -147,15 +147,11 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     print("[4/5] scoring the recorded bag ...", flush=True)
     score = score_bag(bag, out)
     print("[5/5] figures ...", flush=True)
-    pairs = pair_transitions(read_rope_bag(bag))
     forecast = forecasts[1][1]
-    for run_states, _, stamps in pairs.runs:
-        if forecast.stamp in stamps:
-            i = stamps.index(forecast.stamp)
-            truth = run_states[i + 1 : i + 1 + HORIZON]
-            break
-    else:
+    found = forecast_truth(pair_transitions(read_rope_bag(bag)), forecast.stamp)
+    if found is None:
         raise DemoError("the forecast's start state is not in the recorded trajectory")
+    truth = found[0][:HORIZON]
     steps = [s for s in (1, 10, 25, 50) if s <= len(truth)]
     plot_forecast_overlay(
         truth,
