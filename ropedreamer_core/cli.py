@@ -276,6 +276,24 @@ def _cmd_score_bag(args: argparse.Namespace) -> None:
     print(f"score.json and figures in {args.out}")
 
 
+def _cmd_learning_curve(args: argparse.Namespace) -> None:
+    from ropedreamer_core.pipelines.learning_curve import curve_table, run_learning_curve
+
+    record = run_learning_curve(
+        args.data,
+        args.out,
+        tuple(args.sizes),
+        model=args.model,
+        preset=args.preset,
+        minutes=args.minutes,
+        epochs=args.epochs,
+        rollouts=args.rollouts,
+        extrapolate_to=args.extrapolate_to,
+    )
+    print(curve_table(record), end="")
+    print(f"curve.json, curve.md and learning_curve.png in {args.out}")
+
+
 def _cmd_demo(args: argparse.Namespace) -> None:
     from ropedreamer_core.pipelines.offline_demo import run_demo
 
@@ -469,6 +487,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag", help="bag directory (or .mcap file)")
     p.add_argument("--out", required=True, help="directory for score.json and figures")
     p.set_defaults(func=_cmd_score_bag)
+
+    p = sub.add_parser(
+        "learning-curve", help="one model trained on growing shares of the training split, evaluated and fitted"
+    )
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--out", required=True, help="output directory (re-run the same command to resume)")
+    p.add_argument(
+        "--sizes", type=_positive_int, nargs="+", default=[50, 100, 200, 480], help="training trajectories per point"
+    )
+    p.add_argument("--model", default="rssm-res-s", choices=MODEL_NAMES, metavar="MODEL")
+    p.add_argument("--preset", choices=("paper", "fit"), default="fit", help="training recipe (default fit)")
+    p.add_argument("--minutes", type=float, default=0.0, help="wall-clock budget per point [min] (default 0: none)")
+    p.add_argument("--epochs", type=_positive_int, default=200, help="epoch cap per point (default 200)")
+    p.add_argument("--rollouts", type=_positive_int, default=500, help="at most this many test rollouts (default 500)")
+    p.add_argument(
+        "--extrapolate-to",
+        type=_positive_int,
+        default=8000,
+        help="extrapolate the fit to this many trajectories (default 8000, the paper's)",
+    )
+    p.set_defaults(func=_cmd_learning_curve)
 
     p = sub.add_parser(
         "demo",

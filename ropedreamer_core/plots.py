@@ -164,3 +164,33 @@ def plot_latency_bars(latencies_ms: dict[str, float], path: str | os.PathLike, t
         ax.set_title(title, fontsize=10)
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+def plot_learning_curve(
+    sizes: np.ndarray,
+    curves: dict[str, Sequence[float]],
+    fits: dict[str, dict],
+    extrapolate_to: int,
+    path: str | os.PathLike,
+    title: str = "",
+) -> None:
+    """Each curve against the number of training trajectories (log-log) with its fitted power
+    law ``a * N^b`` drawn out to ``extrapolate_to``."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    line = np.geomspace(sizes[0], max(extrapolate_to, sizes[-1]), 50)
+    for name, values in curves.items():
+        (points,) = ax.plot(sizes, values, "o", label=name)
+        fit = fits[name]
+        ax.plot(line, fit["a"] * line ** fit["b"], "--", color=points.get_color(), alpha=0.7)
+    ax.axvline(extrapolate_to, color="grey", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("training trajectories")
+    ax.set_ylabel("error [mm]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

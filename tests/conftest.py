@@ -42,6 +42,12 @@ def long_dataset_dir(tmp_path_factory):
     return _generate_small(tmp_path_factory, "long10", 3, 60, seed=4)
 
 
+@pytest.fixture(scope="session")
+def curve_dataset_dir(tmp_path_factory):
+    """5 trajectories x 55 actions of a 10-segment rope: 3 to train on, each long enough for a rollout."""
+    return _generate_small(tmp_path_factory, "curve10", 5, 55, seed=6)
+
+
 @pytest.fixture(autouse=True, scope="session")
 def _one_torch_thread():
     """The test models are tiny: one thread is faster than two and leaves a core to the rest."""

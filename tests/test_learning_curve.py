@@ -1,0 +1,42 @@
+"""``ropedreamer learning-curve``: one run per size on a prefix of the training split, one report, a fit."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ropedreamer_core.models.checkpoint import load_checkpoint
+from ropedreamer_core.pipelines.learning_curve import fit_power_law, run_learning_curve
+
+
+def test_power_law_fit_recovers_its_parameters():
+    sizes = np.array([50.0, 100.0, 200.0, 400.0])
+    a, b = fit_power_law(sizes, 300.0 * sizes**-0.4)
+    assert a == pytest.approx(300.0) and b == pytest.approx(-0.4)
+
+
+def test_learning_curve_trains_each_size_on_its_prefix_and_fits(curve_dataset_dir, tmp_path):
+    settings = dict(window=12, batch_size=2, pred_horizon=4, precision="fp32")
+    record = run_learning_curve(
+        curve_dataset_dir, tmp_path, (1, 3), model="rssm-res-tiny", epochs=1, extrapolate_to=100, settings=settings
+    )
+    for n in (1, 3):
+        training = load_checkpoint(tmp_path / "runs" / f"n{n}" / "best.pt").training
+        assert training["config"]["train_trajectories"] == n and training["config"]["model"] == "rssm-res-tiny"
+    assert record["sizes"] == [1, 3] and set(record["curves"]) == {
+        "rmse t=1 [mm]",
+        "rmse t=10 [mm]",
+        "rmse t=50 [mm]",
+        "posterior recon t=0 [mm]",
+    }
+    report = json.loads((tmp_path / "report" / "report.json").read_text())
+    first = next(iter(report["models"].values()))
+    assert record["curves"]["rmse t=10 [mm]"][0] == first["rmse_mm_mean"][9]
+    fit = record["fits"]["rmse t=1 [mm]"]
+    values = record["curves"]["rmse t=1 [mm]"]
+    assert fit["at_100"] == pytest.approx(values[0] * (values[1] / values[0]) ** (np.log(100) / np.log(3)), rel=1e-6)
+    assert (tmp_path / "learning_curve.png").stat().st_size > 0 and "fit a·N^b" in (tmp_path / "curve.md").read_text()
+    with pytest.raises(ValueError, match="at least two increasing"):
+        run_learning_curve(curve_dataset_dir, tmp_path / "bad", (3, 1))
