@@ -49,9 +49,8 @@ BUGS = (
     Bug(
         "pairing: pair unnamed actions by arrival order alone, no held-point check",
         "ropedreamer_core/pairing.py",
-        "fits = next((a for a in unnamed if "
-        "held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M), None)",
-        "fits = next(iter(unnamed), None)",
+        "(a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M),",
+        "iter(unnamed),",
         ("tests/test_bags.py", "tests/test_plans_history.py"),
     ),
     Bug(

@@ -56,6 +56,18 @@ def step_latency_ms(forecaster: Forecaster, states: np.ndarray, actions: np.ndar
     return 1e3 * statistics.median(times)
 
 
+def forecast_metrics(predicted: np.ndarray, truth: np.ndarray, crossing: np.ndarray) -> dict:
+    """Per-step RMSE mean/std [mm] and topology accuracy (all states, and the states with a
+    crossing) of forecasts ``predicted`` against ``truth``, both ``(R, H, L, 3)``."""
+    rmse, topology = rmse_mm(predicted, truth), topology_matches(predicted, truth)
+    return {
+        "rmse_mm_mean": rmse.mean(0).round(3).tolist(),
+        "rmse_mm_std": rmse.std(0).round(3).tolist(),
+        "topology_accuracy": topology.mean(0).round(4).tolist(),
+        "topology_accuracy_crossing_states": accuracy_on_crossing_states(topology, crossing),
+    }
+
+
 def evaluate(
     data_dir: str | os.PathLike,
     checkpoints: list[str],
@@ -64,14 +76,8 @@ def evaluate(
     split: str = "test",
     progress: Callable[[int, int], None] | None = None,
 ) -> dict:
-    """Evaluate every checkpoint on the same rollouts; returns the report dict."""
-    from ropedreamer_core.plots import (
-        plot_forecast_overlay,
-        plot_latency_bars,
-        plot_rmse_per_step,
-        plot_topology_per_step,
-    )
-
+    """Evaluate every checkpoint on the same rollouts; writes ``report.json``, ``report.md`` and
+    the figures (:func:`write_figures`) and returns the report dict."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dataset = load_dataset(data_dir)
@@ -79,6 +85,8 @@ def evaluate(
     if len(states) == 0:
         raise ValueError(f"{data_dir} has no {split} trajectories")
     starts = rollout_starts(len(states), states.shape[1], WARMUP, HORIZON, ROLLOUT_STRIDE, limit=max_rollouts)
+    truth = states[starts[:, :1], starts[:, 1:2] + WARMUP + np.arange(HORIZON)]  # (R, H, L, 3)
+    crossing = has_crossing(truth)  # (R, H)
     report = {
         "data": str(data_dir),
         "split": split,
@@ -86,85 +94,83 @@ def evaluate(
         "rollouts_requested": max_rollouts,
         "warmup": WARMUP,
         "horizon": HORIZON,
+        "true_states_with_crossings": round(float(crossing.mean()), 4),
         "models": {},
     }
-    curves, forecasts, families, truth = {}, {}, {}, None
-    true_future = states[starts[:, :1], starts[:, 1:2] + WARMUP + np.arange(HORIZON)]  # (R, H, L, 3)
-    crossing = has_crossing(true_future)  # (R, H)
+    forecasts = {}
     for i, path in enumerate(checkpoints):
         checkpoint = load_checkpoint(path)
         checkpoint.check_rope(dataset.n_segments, dataset.link_length_m)
         forecaster = checkpoint.forecaster()
-        predicted, truth = open_loop_forecasts(forecaster, states, actions, starts)
-        rmse = rmse_mm(predicted, truth)
-        topology = topology_matches(predicted, truth)
+        predicted, _ = open_loop_forecasts(forecaster, states, actions, starts)
         run = Path(path).parent.name
         label = checkpoint.name if run == checkpoint.name else f"{checkpoint.name} ({run})"
-        curves[label] = rmse
         forecasts[label] = predicted
-        families[label] = family_of(checkpoint.model.config)
-        report["models"][label] = {
+        entry = {
             "checkpoint": str(path),
-            "family": families[label],
+            "family": family_of(checkpoint.model.config),
             "parameters": parameter_count(checkpoint.model),
-            "rmse_mm_mean": rmse.mean(0).round(3).tolist(),
-            "rmse_mm_std": rmse.std(0).round(3).tolist(),
-            "topology_accuracy": topology.mean(0).round(4).tolist(),
-            "topology_accuracy_crossing_states": accuracy_on_crossing_states(topology, crossing),
+            **forecast_metrics(predicted, truth, crossing),
             "link_error_mm_mean": link_error_mm(predicted, dataset.link_length_m).mean(0).round(3).tolist(),
             "step_latency_ms_batch1": round(step_latency_ms(forecaster, states, actions), 3),
             "threads": torch.get_num_threads(),
         }
         if hasattr(checkpoint.model, "decode_recon"):
-            rebuilt, observed = reconstructions(forecaster, states, actions, starts)
-            recon = rmse_mm(rebuilt, observed)
-            report["models"][label]["recon_mm_mean"], report["models"][label]["recon_mm_std"] = (
-                round(float(recon.mean()), 3),
-                round(float(recon.std()), 3),
-            )
+            recon = rmse_mm(*reconstructions(forecaster, states, actions, starts))
+            entry["recon_mm_mean"], entry["recon_mm_std"] = round(float(recon.mean()), 3), round(float(recon.std()), 3)
+        report["models"][label] = entry
         if progress:
             progress(i + 1, len(checkpoints))
     # reference: the rope does not move (the last warm-up state, repeated)
     still = np.repeat(states[starts[:, 0], starts[:, 1] + WARMUP - 1][:, None], HORIZON, axis=1)
-    still_rmse = rmse_mm(still, truth)
-    curves[NO_CHANGE] = still_rmse
-    report["reference"] = {
-        NO_CHANGE: {
-            "rmse_mm_mean": still_rmse.mean(0).round(3).tolist(),
-            "rmse_mm_std": still_rmse.std(0).round(3).tolist(),
-            "topology_accuracy": topology_matches(still, truth).mean(0).round(4).tolist(),
-            "topology_accuracy_crossing_states": accuracy_on_crossing_states(topology_matches(still, truth), crossing),
-        }
-    }
-    true_topology = crossing
-    report["true_states_with_crossings"] = round(float(true_topology.mean()), 4)
-    title = f"{split} split of {data_dir}: {len(starts)} rollouts, {WARMUP} warm-up steps"
+    report["reference"] = {NO_CHANGE: forecast_metrics(still, truth, crossing)}
+    forecasts[NO_CHANGE] = still
+    write_figures(report, forecasts, truth, crossing, out)
+    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    (out / "report.md").write_text(markdown_table(report))
+    return report
+
+
+def write_figures(
+    report: dict, forecasts: dict[str, np.ndarray], truth: np.ndarray, crossing: np.ndarray, out: Path
+) -> None:
+    """``rmse_per_step.png``, ``rmse_vs_<family>.png`` (RopeDreamer against each baseline family),
+    ``topology_per_step.png``, ``latency.png`` and ``overlay_t20.png`` (a rollout with a loop at
+    step 20, the first model of each family) into ``out``."""
+    from ropedreamer_core.plots import (
+        plot_forecast_overlay,
+        plot_latency_bars,
+        plot_rmse_per_step,
+        plot_topology_per_step,
+    )
+
+    models = report["models"]
+    title = (
+        f"{report['split']} split of {report['data']}: {report['rollouts']} rollouts, {report['warmup']} warm-up steps"
+    )
+    curves = {k: rmse_mm(v, truth) for k, v in forecasts.items()}
     plot_rmse_per_step(curves, out / "rmse_per_step.png", title=title)
+    families = {k: v["family"] for k, v in models.items()}
     ours = [k for k, f in families.items() if f.startswith("rssm")]
     for family in sorted({f for f in families.values() if not f.startswith("rssm")}) if ours else ():
         theirs = [k for k, f in families.items() if f == family]
         subset = {k: curves[k] for k in ours + theirs + [NO_CHANGE]}
         plot_rmse_per_step(subset, out / f"rmse_vs_{family}.png", title=title)
     plot_topology_per_step(
-        {k: np.array(v["topology_accuracy"]) for k, v in report["models"].items()},
-        out / "topology_per_step.png",
-        title=title,
+        {k: np.array(v["topology_accuracy"]) for k, v in models.items()}, out / "topology_per_step.png", title=title
     )
     plot_latency_bars(
-        {k: v["step_latency_ms_batch1"] for k, v in report["models"].items()},
+        {k: v["step_latency_ms_batch1"] for k, v in models.items()},
         out / "latency.png",
         title=f"one forecast step at batch 1, {torch.get_num_threads()} threads",
     )
-    shown = int(np.argmax(true_topology[:, 19])) if true_topology[:, 19].any() else 0
-    firsts = {}  # the first model of each family, RopeDreamer first: red, blue, green
+    shown = int(np.argmax(crossing[:, 19])) if crossing[:, 19].any() else 0
+    firsts = {}  # the first model of each family, RopeDreamer first
     for family in FAMILIES:
         label = next((k for k, f in families.items() if f == family), None)
         if label is not None:
             firsts[label] = forecasts[label][shown]
     plot_forecast_overlay(truth[shown], firsts, [20], out / "overlay_t20.png", title=f"rollout {shown}")
-    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
-    (out / "report.md").write_text(markdown_table(report))
-    return report
 
 
 def markdown_table(report: dict) -> str:
