@@ -24,6 +24,7 @@ import torch
 
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
+from ropedreamer_core.models.base import ModelConfig
 from ropedreamer_core.models.checkpoint import (
     Checkpoint,
     CheckpointError,
@@ -227,21 +228,8 @@ def train(
         raise ValueError(f"window of {config.window} states is longer than the trajectories ({n_states} states)")
     if dataset.split("val").size == 0 or dataset.split("train").size == 0:
         raise ValueError(f"{data_dir} needs at least one training and one validation trajectory (3 or more in all)")
-    overrides = {
-        k: getattr(config, k)
-        for k in ("loss_space", "frame", "direction_loss_weight")
-        if getattr(config, k) is not None
-    }
-    overrides["pred_horizon"] = config.pred_horizon
     source = _init_checkpoint(config, dataset.n_segments, dataset.link_length_m) if config.init else None
-    if source is not None:  # fine-tuning: the checkpoint's model, with this run's training objective
-        if overrides.get("frame", source.model.config.frame) != source.model.config.frame:
-            raise ValueError(
-                f"--init {config.init} works in the {source.model.config.frame} frame; fine-tuning cannot change it"
-            )
-        model_cfg = dataclasses.replace(source.model.config, **overrides)
-    else:
-        model_cfg = model_config(config.model, dataset.n_segments, dataset.link_length_m, **overrides)
+    model_cfg = _model_config(config, dataset.n_segments, dataset.link_length_m, source)
     if config.window < model_cfg.min_window:
         raise ValueError(
             f"{config.model} needs windows of at least {model_cfg.min_window} states "
@@ -362,6 +350,20 @@ def _budget_spent(history: list[dict], max_minutes: float) -> bool:
         return False
     spent = sum(row.get("epoch_seconds", row["seconds"]) for row in history)
     return spent + history[-1].get("epoch_seconds", history[-1]["seconds"]) > 60 * max_minutes
+
+
+def _model_config(config: TrainConfig, n_segments: int, link_length_m: float, source: Checkpoint | None) -> ModelConfig:
+    """The model config of the run: ``config.model`` for this rope, or the model of ``source``
+    (fine-tuning), with this run's training-objective overrides."""
+    overrides = {k: getattr(config, k) for k in ("loss_space", "frame", "direction_loss_weight")}
+    overrides = {k: v for k, v in overrides.items() if v is not None} | {"pred_horizon": config.pred_horizon}
+    if source is None:
+        return model_config(config.model, n_segments, link_length_m, **overrides)
+    if overrides.get("frame", source.model.config.frame) != source.model.config.frame:
+        raise ValueError(
+            f"--init {config.init} works in the {source.model.config.frame} frame; fine-tuning cannot change it"
+        )
+    return dataclasses.replace(source.model.config, **overrides)
 
 
 def _init_checkpoint(config: TrainConfig, n_segments: int, link_length_m: float) -> Checkpoint:
