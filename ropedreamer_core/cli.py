@@ -215,6 +215,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         max_rollouts=args.rollouts,
         split=args.split,
         progress=progress_bar("evaluate", "model"),
+        physics=args.physics,
+        workers=args.workers,
     )
     if report["rollouts"] < args.rollouts:
         print(
@@ -441,6 +443,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", required=True, help="report directory")
     p.add_argument("--rollouts", type=_positive_int, default=500, help="at most this many rollouts (default 500)")
+    p.add_argument(
+        "--physics",
+        action="store_true",
+        help="also re-simulate every rollout from its last observed state (a reference row; ~3 s per rollout)",
+    )
+    p.add_argument("--workers", type=_positive_int, default=1, help="simulation processes for --physics (default 1)")
     p.add_argument("--split", choices=("train", "val", "test"), default="test")
     p.set_defaults(func=_cmd_evaluate)
 

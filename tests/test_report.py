@@ -10,6 +10,8 @@ import torch
 from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
 from ropedreamer_core.evaluation.metrics import rmse_mm, topology_matches
+from ropedreamer_core.evaluation.physics import scene_of
+from ropedreamer_core.evaluation.report import NO_CHANGE, PHYSICS, evaluate
 from ropedreamer_core.models.checkpoint import load_checkpoint, save_checkpoint
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
@@ -91,3 +93,17 @@ def test_evaluate_refuses_a_checkpoint_for_another_rope(long_dataset_dir, tmp_pa
     assert main(args) == 1
     err = capsys.readouterr().err
     assert "is for a rope of 70 segments of 10 mm, not 10 segments" in err and err.count("\n") == 1
+
+
+def test_the_physics_reference_resimulates_each_rollout_from_its_last_observed_state(long_dataset_dir, tmp_path):
+    """The project's own simulator from the recorded state: far closer than holding the state at
+    step 1 (the scene is only chaotic over many actions), and refused for data it did not make."""
+    write_checkpoint(tmp_path / "m.pt", long_dataset_dir)
+    report = evaluate(long_dataset_dir, [str(tmp_path / "m.pt")], tmp_path / "report", physics=True)
+    physics, still = report["reference"][PHYSICS], report["reference"][NO_CHANGE]
+    assert physics["rollouts"] == 1 and physics["unstable"] == 0 and physics["seconds_per_forecast"] > 0
+    assert physics["rmse_mm_mean"][0] < 0.25 * still["rmse_mm_mean"][0]
+    assert "| physics (re-simulated from the last observed state) |" in (tmp_path / "report" / "report.md").read_text()
+    manifest = json.loads((long_dataset_dir / "manifest.json").read_text())
+    del manifest["spec"]["scene"]
+    assert scene_of(manifest) is None

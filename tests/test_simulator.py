@@ -144,3 +144,19 @@ def test_the_scene_is_mirror_symmetric_as_the_mirror_augmentation_assumes():
         mirrored = run_trajectory(sim, TrajectoryPlan(plan.grasp_segment, plan.actions * [1, 1, -1])).states
         assert np.abs(original[..., 1]).max() > 0.02  # the rope did leave the x axis
         assert np.linalg.norm(original - mirrored * [1, -1, 1], axis=-1).max() < tolerance_m
+
+
+def test_a_recorded_state_can_be_set_and_resimulated(short_trajectory):
+    """set_rope puts the rope where a recorded state says (held where it is) and the recorded next
+    action then gives the recorded next state within a few mm (velocities and twist are not
+    recorded; the settled rope barely depends on them)."""
+    plan, trajectory = short_trajectory
+    sim = RopeSimulator()
+    sim.set_rope(trajectory.states[6], plan.grasp_segment)
+    assert sim.held_segment == plan.grasp_segment
+    assert np.abs(sim.points() - trajectory.states[6]).max() < 1e-3
+    segment, dx, dy = plan.actions[6]
+    sim.apply_action(int(segment), float(dx), float(dy))
+    assert np.sqrt(np.square(sim.points() - trajectory.states[7]).sum(-1).mean()) < 6e-3
+    with pytest.raises(ValueError, match=r"expected \(70, 3\) points"):
+        sim.set_rope(trajectory.states[6][:10], 0)

@@ -141,14 +141,51 @@ class RopeSimulator:
         self._check_segment(segment)
         if self.held_segment is not None:
             self.place()
+        self._weld(segment)
+        self._move_gripper(np.array([0.0, 0.0, self.motion.lift_height_m]))
+        self.settle()
+
+    def set_rope(self, points: np.ndarray, held_segment: int) -> None:
+        """Put the rope at rest in the shape of recorded ``points (L, 3)`` [m], held by the gripper
+        at ``held_segment`` where it is, and settle (to re-simulate from a recorded state).
+
+        Each capsule points along its link with no twist; the last capsule, whose end point is not
+        recorded, continues the last link."""
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape != (self.scene.n_segments, 3):
+            raise ValueError(f"expected ({self.scene.n_segments}, 3) points, got {points.shape}")
+        self._check_segment(held_segment)
+        links = np.diff(points, axis=0)
+        directions = links / np.linalg.norm(links, axis=1, keepdims=True)
+        directions = np.vstack([directions, directions[-1:]])
+        frames = [_swing_from_x(d) for d in directions]
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.eq_active[:] = 0
+        root = self.scene.root_segment
+        for i, body in enumerate(self._body_ids):
+            address = self.model.jnt_qposadr[self.model.body_jntadr[body]]
+            if i == root:  # free joint: capsule centre and world orientation
+                self.data.qpos[address : address + 3] = points[i] + 0.5 * self.scene.link_length_m * directions[i]
+                self.data.qpos[address + 3 : address + 7] = frames[i]
+            else:  # ball joint: the rotation from the parent's frame (towards the root)
+                parent = i - 1 if i > root else i + 1
+                relative = np.empty(4)
+                mujoco.mju_mulQuat(relative, _conjugate(frames[parent]), frames[i])
+                self.data.qpos[address : address + 4] = relative
+        mujoco.mj_forward(self.model, self.data)
+        self.steps = StepCounter()
+        self._weld(held_segment)
+        self._pick_height_m = self.scene.radius_m
+        self.settle()
+
+    def _weld(self, segment: int) -> None:
+        """Weld the gripper to ``segment``'s recorded point where it is now."""
         body = self._body_ids[segment]
         self.data.mocap_pos[self._mocap_id] = self.points()[segment]
         self.data.mocap_quat[self._mocap_id] = self.data.xquat[body]
         self.data.eq_active[self._weld_ids[segment]] = 1
         self.held_segment = segment
         self._pick_height_m = float(self.data.xpos[body][2])
-        self._move_gripper(np.array([0.0, 0.0, self.motion.lift_height_m]))
-        self.settle()
 
     def place(self) -> None:
         """Lower the held segment to the height it was picked from, release it and settle."""
@@ -225,3 +262,16 @@ class RopeSimulator:
         points = self.points()
         if np.max(np.abs(points[:, :2])) > WORKSPACE_HALF_WIDTH_M or np.min(points[:, 2]) < -self.scene.radius_m:
             raise SimulationUnstable(f"rope left the workspace or fell through the table at t={self.data.time:.3f} s")
+
+
+def _swing_from_x(direction: np.ndarray) -> np.ndarray:
+    """The minimal rotation (w, x, y, z) taking +x onto the unit ``direction`` (3,)."""
+    w = 1.0 + direction[0]
+    if w < 1e-9:  # pointing back along -x: a half turn about z
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    q = np.array([w, 0.0, -direction[2], direction[1]])
+    return q / np.linalg.norm(q)
+
+
+def _conjugate(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
