@@ -11,16 +11,14 @@ the paper's 8,000 training trajectories). Writes ``curve.json``, ``curve.md`` an
 from __future__ import annotations
 
 import json
-import logging
 import os
 from pathlib import Path
 
 import numpy as np
 
 from ropedreamer_core.evaluation.report import evaluate
+from ropedreamer_core.progress import progress_bar
 from ropedreamer_core.training.trainer import BEST, PRESETS, TrainConfig, train
-
-log = logging.getLogger(__name__)
 
 CURVE_STEPS = (1, 10, 50)
 """Forecast steps the curve follows (beside the posterior reconstruction)."""
@@ -53,10 +51,13 @@ def run_learning_curve(
     for n in sizes:
         recipe = {**PRESETS[preset], **(settings or {})}
         config = TrainConfig(**recipe, model=model, train_trajectories=n, epochs=epochs, max_minutes=minutes)
-        log.info("learning curve: %s on %d training trajectories", model, n)
-        train(data_dir, out / "runs" / f"n{n}", config)
+        bar = progress_bar(f"train on {n}", "batch")
+        train(data_dir, out / "runs" / f"n{n}", config, progress=bar)
+        bar.close()
         checkpoints.append(str(out / "runs" / f"n{n}" / BEST))
-    report = evaluate(data_dir, checkpoints, out / "report", max_rollouts=rollouts)
+    report = evaluate(
+        data_dir, checkpoints, out / "report", max_rollouts=rollouts, progress=progress_bar("evaluate", "model")
+    )
     rows = list(report["models"].values())
     curves = {f"rmse t={s} [mm]": [r["rmse_mm_mean"][s - 1] for r in rows] for s in CURVE_STEPS}
     if all("recon_mm_mean" in r for r in rows):
