@@ -148,6 +148,10 @@ class ResidualRSSM(RSSM):
             delta = delta + bump * (shift - delta.gather(1, at_held).squeeze(1)).unsqueeze(1)
         return project_onto_rope(points + delta, held, anchor, self.config.link_length).flatten(-2)
 
+    def decode_pred(self, h: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Not defined here: a forecast step is a change of the previous rope (:meth:`step_state`)."""
+        raise TypeError("RopeDreamer-Res decodes a forecast step from the previous rope: use step_state or rollout")
+
     def rollout(self, start: ResidualLatent, actions: torch.Tensor) -> torch.Tensor:
         """Predicted states ``(B, H, 3 L)`` of an open-loop rollout of ``actions (B, H, 3)`` from
         ``start`` (z follows the prior mean; each step is a change of the previous rope)."""
