@@ -72,7 +72,16 @@ def _cmd_generate(args: argparse.Namespace) -> None:
         shard_size=args.shard_size,
         scene=scene,
     )
-    manifest = generate_dataset(spec, args.out, workers=args.workers, progress=progress_bar("generate", "traj"))
+    if args.address and args.backend != "ray":
+        raise CliError("--address needs --backend ray")
+    manifest = generate_dataset(
+        spec,
+        args.out,
+        workers=args.workers,
+        progress=progress_bar("generate", "traj"),
+        backend=args.backend,
+        address=args.address,
+    )
     split = {k: len(v) for k, v in manifest["split"].items()}
     print(
         f"wrote {manifest['n_trajectories']} trajectories x {spec.n_actions} actions to {args.out} "
@@ -122,6 +131,9 @@ def _cmd_bench_sim(args: argparse.Namespace) -> None:
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
+    import os
+
+    from ropedreamer_core.training.distributed import launched_by_torchrun
     from ropedreamer_core.training.trainer import PRESETS, TrainConfig, train
 
     chosen = {
@@ -146,11 +158,13 @@ def _cmd_train(args: argparse.Namespace) -> None:
         "max_minutes": args.max_minutes,
     }
     config = TrainConfig(**{**PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None}})
+    if launched_by_torchrun() and int(os.environ["WORLD_SIZE"]) > 1 and not args.distributed:
+        raise CliError(f"started by torchrun as {os.environ['WORLD_SIZE']} processes: add --distributed")
     bar = progress_bar("train", "batch")
-    record = train(args.data, args.out, config, device=args.device, progress=bar)
+    record = train(args.data, args.out, config, device=args.device, progress=bar, distributed=args.distributed)
     bar.close()
     history = record["history"]
-    if history:
+    if history and int(os.environ.get("RANK", "0")) == 0:
         best = min(history, key=lambda row: row["val_loss"])
         print(
             f"{args.out}: {record['finished'] or 'stopped'}; best validation loss {best['val_loss']:.4g} at epoch "
@@ -313,7 +327,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("generate", help="simulate a dataset of random pick-and-place trajectories")
     p.add_argument("--trajectories", type=_positive_int, required=True, help="number of trajectories N")
     p.add_argument("--out", required=True, help="output directory (re-run the same command to resume)")
-    p.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    p.add_argument(
+        "--workers", type=_positive_int, default=1, help="worker processes, or CPUs of a local Ray cluster (default 1)"
+    )
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool on this machine (default); ray: one Ray task per shard",
+    )
+    p.add_argument("--address", help="Ray cluster to join (host:port of `ray start --head`; default: start one)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--actions", type=_positive_int, default=100, help="actions per trajectory T (default 100)")
     p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
@@ -409,6 +432,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-minutes", type=float, help="wall-clock budget of the run in minutes (default 0: none)")
     p.add_argument("--seed", type=int)
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one rank of a torchrun launch: data-parallel (DDP; gloo on CPU, NCCL on GPU); "
+        "e.g. torchrun --nproc-per-node 2 -m ropedreamer_core train --distributed ...",
+    )
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("params", help="parameter counts of the model sizes beside the paper's")

@@ -18,7 +18,7 @@ import multiprocessing
 import os
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 
@@ -82,9 +82,20 @@ def simulate_trajectory(sim: RopeSimulator, spec: GenerationSpec, index: int) ->
 _WORKER_SIM: dict[tuple, RopeSimulator] = {}
 
 
-def _generate_shard(task: tuple[GenerationSpec, int, str]) -> int:
-    """Worker: simulate one shard and write it atomically; returns the shard's trajectory count."""
-    spec, shard, out_dir = task
+@dataclasses.dataclass(frozen=True)
+class ShardArrays:
+    """One simulated shard, as the driver writes it (see :func:`manifest.write_shard`)."""
+
+    shard: int
+    indices: np.ndarray
+    states: np.ndarray
+    actions: np.ndarray
+    discarded: list[dict]
+
+
+def simulate_shard(spec: GenerationSpec, shard: int) -> ShardArrays:
+    """Simulate shard ``shard`` of ``spec`` (in any process: local pool or Ray worker); the
+    simulator is built once per process and reused."""
     key = (spec.scene, spec.motion)
     if key not in _WORKER_SIM:
         _WORKER_SIM.clear()
@@ -97,14 +108,24 @@ def _generate_shard(task: tuple[GenerationSpec, int, str]) -> int:
         states.append(trajectory.states)
         actions.append(trajectory.actions)
         discarded.extend(dropped)
-    manifest_io.write_shard(
-        Path(out_dir) / manifest_io.shard_name(shard),
-        indices=np.asarray(indices, dtype=np.int64),
-        states=np.stack(states),
-        actions=np.stack(actions),
-        discarded=discarded,
-    )
-    return len(indices)
+    return ShardArrays(shard, np.asarray(indices, dtype=np.int64), np.stack(states), np.stack(actions), discarded)
+
+
+def _simulate_task(task: tuple[GenerationSpec, int]) -> ShardArrays:
+    return simulate_shard(*task)
+
+
+def _local_shards(spec: GenerationSpec, shards: list[int], workers: int) -> Iterator[ShardArrays]:
+    """The local backend: this process (1 worker) or a spawn pool, shards in completion order."""
+    tasks = [(spec, s) for s in shards]
+    if workers == 1 or len(tasks) <= 1:
+        yield from map(_simulate_task, tasks)
+        return
+    with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+        yield from pool.imap_unordered(_simulate_task, tasks)
+
+
+BACKENDS = ("local", "ray")
 
 
 def generate_dataset(
@@ -112,13 +133,23 @@ def generate_dataset(
     out_dir: str | os.PathLike,
     workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict:
     """Generate (or complete) the dataset of ``spec`` in ``out_dir``; returns the final manifest.
 
+    ``backend``: ``local`` (``workers`` processes on this machine) or ``ray`` (tasks on the Ray
+    cluster at ``address``, or on a local one of ``workers`` CPUs started for the run; see
+    :mod:`ropedreamer_core.data.ray_backend`). Either way the workers return their shards'
+    arrays and this process writes them, so the files are the same and need no shared disk.
     ``progress(done, total)`` is called with trajectory counts after every finished shard.
     """
     if workers <= 0:
         raise ValueError(f"workers must be positive, got {workers}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ValueError("an address is only used by the ray backend")
     out = Path(out_dir)
     rope = manifest_io.rope_record(spec.scene.n_segments, spec.scene.link_length_m)
     manifest_io.prepare_directory(out, spec.to_dict(), rope)
@@ -127,19 +158,22 @@ def generate_dataset(
     if progress:
         progress(done, spec.n_trajectories)
     start = time.perf_counter()
-    tasks = [(spec, s, str(out)) for s in todo]
-    if workers == 1 or len(tasks) <= 1:
-        results = map(_generate_shard, tasks)
-        for count in results:
-            done += count
-            if progress:
-                progress(done, spec.n_trajectories)
+    if backend == "ray":
+        from ropedreamer_core.data.ray_backend import ray_shards
+
+        results = ray_shards(spec, todo, workers=workers, address=address)
     else:
-        context = multiprocessing.get_context("spawn")
-        with context.Pool(min(workers, len(tasks))) as pool:
-            for count in pool.imap_unordered(_generate_shard, tasks):
-                done += count
-                if progress:
-                    progress(done, spec.n_trajectories)
-    log.info("generated %d shards in %.1f s", len(todo), time.perf_counter() - start)
+        results = _local_shards(spec, todo, workers)
+    for result in results:
+        manifest_io.write_shard(
+            out / manifest_io.shard_name(result.shard),
+            indices=result.indices,
+            states=result.states,
+            actions=result.actions,
+            discarded=result.discarded,
+        )
+        done += len(result.indices)
+        if progress:
+            progress(done, spec.n_trajectories)
+    log.info("generated %d shards in %.1f s (%s backend)", len(todo), time.perf_counter() - start, backend)
     return manifest_io.finalize(out, spec.to_dict(), spec.n_shards, rope)
