@@ -1,5 +1,8 @@
 """The training loop behind ``ropedreamer train``: seeded, resumable, early-stopped.
 
+Under ``torchrun`` with ``distributed=True`` the same loop runs data-parallel
+(:mod:`ropedreamer_core.training.distributed`); the checkpoints, metrics and resume are the same.
+
 A run directory holds ``best.pt`` (best validation loss so far), ``last.pt`` (the end of the
 latest epoch, with optimizer state, to resume from), ``metrics.csv`` (one row per epoch) and
 ``loss_curves.png``.
@@ -35,6 +38,7 @@ from ropedreamer_core.models.checkpoint import (
 from ropedreamer_core.models.frames import mirror_y
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import build_model, model_config
+from ropedreamer_core.training.distributed import LossModule, Ranks, init_ranks, leave
 from ropedreamer_core.training.windows import epoch_windows, fixed_windows, gather
 
 log = logging.getLogger(__name__)
@@ -169,18 +173,40 @@ def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
 
 @torch.no_grad()
 def validation_loss(
-    model: torch.nn.Module, io: ModelIO, split: Split, window: int, batch_size: int
+    model: torch.nn.Module, io: ModelIO, split: Split, window: int, batch_size: int, ranks: Ranks = Ranks()
 ) -> dict[str, float]:
-    """Mean loss parts over the fixed validation windows (eval mode: no sampling)."""
+    """Mean loss parts over the fixed validation windows (eval mode: no sampling); under
+    ``ranks`` each rank takes its part of the windows and the means are over all of them."""
     model.eval()
     rows = fixed_windows(split.points.shape[0], split.points.shape[1], window)
     totals: dict[str, float] = {}
     error = io.error()
-    for batch in _batches(rows, batch_size, 0):
+    for batch in _batches(ranks.split(rows), batch_size, 0):
         _, parts = model.loss(*window_inputs(io, split, batch, window), error=error)
         for key, value in parts.items():
             totals[key] = totals.get(key, 0.0) + value * len(batch)
+    totals = ranks.sum(totals)
     return {key: value / len(rows) for key, value in totals.items()}
+
+
+def train_step(
+    step: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    states: torch.Tensor,
+    actions: torch.Tensor,
+    error,
+    config: TrainConfig,
+    device: torch.device,
+) -> dict[str, float]:
+    """One optimizer step of ``step`` (a :class:`LossModule`, DDP-wrapped when distributed) on
+    model inputs ``states (n, window, D)``, ``actions (n, window - 1, 3)``; returns the loss parts."""
+    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.precision == "bf16"):
+        loss, parts = step(states, actions, error)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(step.parameters(), config.grad_clip)
+    optimizer.step()
+    return parts
 
 
 class _Metrics:
@@ -214,14 +240,35 @@ def train(
     config: TrainConfig,
     device: str = "auto",
     progress: Callable[[int, int, dict], None] | None = None,
+    distributed: bool = False,
 ) -> dict:
     """Train (or resume) the run in ``out_dir``; returns the final ``training`` record.
 
-    ``progress(done_batches, total_batches, postfix)`` is called after every batch.
+    ``progress(done_batches, total_batches, postfix)`` is called after every batch (on rank 0).
+    ``distributed``: this process is one rank of a ``torchrun`` launch (see
+    :mod:`ropedreamer_core.training.distributed`).
     """
+    if not distributed:
+        return _train(data_dir, out_dir, config, Ranks(), choose_device(device), progress)
+    ranks, dev = init_ranks(device)
+    try:
+        return _train(data_dir, out_dir, config, ranks, dev, progress if ranks.is_main else None)
+    finally:
+        leave()
+
+
+def _train(
+    data_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    config: TrainConfig,
+    ranks: Ranks,
+    dev: torch.device,
+    progress: Callable[[int, int, dict], None] | None,
+) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    dev = choose_device(device)
+    if config.batch_size % ranks.world_size:
+        raise ValueError(f"batch size {config.batch_size} does not divide into {ranks.world_size} ranks")
     dataset = load_dataset(data_dir)
     n_states = dataset.states.shape[1]
     if config.window > n_states:
@@ -254,22 +301,35 @@ def train(
         io = ModelIO.fit(model_cfg, train_split.points, train_split.actions, config.window)
     train_split, val_split, io, model = train_split.to(dev), val_split.to(dev), io.to(dev), model.to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    step = LossModule(model)
+    if ranks.distributed:
+        n_val_windows = len(fixed_windows(val_split.points.shape[0], n_states, config.window))
+        if n_val_windows < ranks.world_size:
+            raise ValueError(f"{n_val_windows} validation windows cannot be shared by {ranks.world_size} ranks")
+        step = torch.nn.parallel.DistributedDataParallel(step, device_ids=[dev.index] if dev.type == "cuda" else None)
     error = io.error()
     data_record = {
         "manifest_hash": manifest_hash(dataset.manifest),
         "path": str(data_dir),
         "n_trajectories": int(dataset.states.shape[0]),
     }
-    state = {"epoch": 0, "history": [], "best_val": float("inf"), "bad_epochs": 0, "finished": ""}
+    state = {
+        "epoch": 0,
+        "history": [],
+        "best_val": float("inf"),
+        "bad_epochs": 0,
+        "finished": "",
+        "world_size": ranks.world_size,
+    }
 
     if (out / LAST).exists():
-        state = _resume(out / LAST, config, data_record, model, optimizer)
+        state = _resume(out / LAST, config, data_record, model, optimizer, ranks.world_size)
         if state["finished"]:
             log.info("%s already finished (%s)", out, state["finished"])
             return _record(config, state)
         log.info("resuming %s at epoch %d", out, state["epoch"] + 1)
 
-    metrics = _Metrics(out)
+    metrics = _Metrics(out) if ranks.is_main else None
     n_train = train_split.points.shape[0]
     per_epoch = len(
         _batches(
@@ -281,33 +341,32 @@ def train(
     total, done = per_epoch * config.epochs, per_epoch * state["epoch"]
     for epoch in range(state["epoch"], config.epochs):
         rng = np.random.default_rng([config.seed, epoch])
-        torch.manual_seed(int(rng.integers(2**62)))
+        torch.manual_seed(int(rng.integers(2**62)) + ranks.rank)  # own sampling noise per rank
         rows = epoch_windows(n_train, n_states, config.window, rng)
-        mirrored = rng.random(len(rows)) < 0.5 if config.mirror else None
+        mirrored = rng.random(len(rows)) < 0.5 if config.mirror else np.zeros(len(rows), dtype=bool)
         model.train()
         start, sums, count = time.perf_counter(), {}, 0
         for i, batch in enumerate(_batches(rows, config.batch_size, config.max_batches_per_epoch)):
-            flips = (
-                mirrored[i * config.batch_size : i * config.batch_size + len(batch)] if mirrored is not None else None
-            )
+            flips = mirrored[i * config.batch_size : i * config.batch_size + len(batch)]
+            batch, flips = ranks.shard(batch), ranks.shard(flips)
             for group in optimizer.param_groups:
                 group["lr"] = config.learning_rate(done, total)
-            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=config.precision == "bf16"):
-                loss, parts = model.loss(*window_inputs(io, train_split, batch, config.window, flips), error=error)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            optimizer.step()
+            done += 1
+            if not len(batch):  # a last batch smaller than the world size
+                continue
+            inputs = window_inputs(io, train_split, batch, config.window, flips if config.mirror else None)
+            parts = train_step(step, optimizer, *inputs, error, config, dev)
             for key, value in parts.items():
                 sums[key] = sums.get(key, 0.0) + value * len(batch)
             count += len(batch)
-            done += 1
             if progress:
                 progress(
                     done, total, {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", "val": f"{state['best_val']:.3g}"}
                 )
+        sums = ranks.sum({**sums, "windows": count})
+        count = sums.pop("windows")
         seconds = time.perf_counter() - start
-        val = validation_loss(model, io, val_split, config.window, config.batch_size)
+        val = validation_loss(model, io, val_split, config.window, config.batch_size, ranks)
         row = {
             "epoch": epoch + 1,
             **{f"train_{k}": v / count for k, v in sums.items()},
@@ -316,7 +375,6 @@ def train(
         row.update(seconds=seconds, windows_per_s=count / seconds, epoch_seconds=time.perf_counter() - start)
         state["history"].append(row)
         state["epoch"] = epoch + 1
-        metrics.write(state["history"])
         improved = val["loss"] < state["best_val"]
         if improved:
             state["best_val"], state["bad_epochs"] = val["loss"], 0
@@ -328,16 +386,19 @@ def train(
             state["finished"] = f"reached {config.epochs} epochs"
         elif _budget_spent(state["history"], config.max_minutes):
             state["finished"] = f"time budget of {config.max_minutes:g} min spent after epoch {epoch + 1}"
-        training = _record(config, state)
-        if improved:
-            save_checkpoint(out / BEST, config.model, model, io, data_record, training)
-        save_checkpoint(
-            out / LAST, config.model, model, io, data_record, {**training, "optimizer": optimizer.state_dict()}
-        )
-        log.info("epoch %d: train %.4g val %.4g (%.1f s)", epoch + 1, row["train_loss"], val["loss"], seconds)
+        state["finished"] = ranks.from_main(state["finished"])  # the budget is rank 0's clock
+        if ranks.is_main:
+            metrics.write(state["history"])
+            training = _record(config, state)
+            if improved:
+                save_checkpoint(out / BEST, config.model, model, io, data_record, training)
+            save_checkpoint(
+                out / LAST, config.model, model, io, data_record, {**training, "optimizer": optimizer.state_dict()}
+            )
+            log.info("epoch %d: train %.4g val %.4g (%.1f s)", epoch + 1, row["train_loss"], val["loss"], seconds)
         if state["finished"]:
             break
-    if state["history"]:
+    if state["history"] and ranks.is_main:
         from ropedreamer_core.plots import plot_training_curves
 
         plot_training_curves(state["history"], out / CURVES, title=f"{config.model} on {data_dir}")
@@ -382,12 +443,17 @@ def _init_checkpoint(config: TrainConfig, n_segments: int, link_length_m: float)
 def _record(config: TrainConfig, state: dict) -> dict:
     return {
         "config": dataclasses.asdict(config),
-        **{k: state[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")},
+        **{k: state[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished", "world_size")},
     }
 
 
 def _resume(
-    path: Path, config: TrainConfig, data_record: dict, model: torch.nn.Module, optimizer: torch.optim.Optimizer
+    path: Path,
+    config: TrainConfig,
+    data_record: dict,
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    world_size: int,
 ) -> dict:
     payload = read_checkpoint_dict(path)
     saved = payload["training"]
@@ -398,9 +464,15 @@ def _resume(
         raise ValueError(f"{path.parent} holds a run with other settings ({', '.join(changed)}); use another --out")
     if payload["data"]["manifest_hash"] != data_record["manifest_hash"]:
         raise ValueError(f"{path.parent} was trained on other data ({payload['data']['path']}); use another --out")
+    saved_world = saved.get("world_size", 1)
+    if saved_world != world_size:
+        raise ValueError(
+            f"{path.parent} was trained on {saved_world} process(es); resume it with the same number, not {world_size}"
+        )
     model.load_state_dict(payload["state_dict"])
     optimizer.load_state_dict(saved["optimizer"])
     state = {k: saved[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")}
+    state["world_size"] = world_size
     if (
         state["epoch"] < config.epochs
         and state["bad_epochs"] < config.patience
