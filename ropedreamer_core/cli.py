@@ -110,24 +110,31 @@ def _cmd_dataset_info(args: argparse.Namespace) -> None:
 
 
 def _cmd_bench_sim(args: argparse.Namespace) -> None:
-    from ropedreamer_core.sim.bench import benchmark_simulator, machine_description
+    from ropedreamer_core.sim.bench import VARIANTS, benchmark_simulator, machine_description
 
-    result = benchmark_simulator(
-        n_actions=args.actions, seed=args.seed, reference_every=0 if args.no_reference else 1, progress=True
-    ).summary()
-    print(f"machine: {machine_description()}")
-    print(
-        "| wall s/action (median) | wall s/action (mean) "
-        "| steps/action (median) | ms/step | deviation mm (mean) | deviation mm (max) |"
+    variants = {name: VARIANTS[name] for name in ("default", *(("settle-0.05",) if args.compare else ()))}
+    results = benchmark_simulator(
+        n_actions=args.actions, seed=args.seed, variants=variants, reference=not args.no_reference, progress=True
     )
-    print("|---|---|---|---|---|---|")
+    summaries = {name: result.summary() for name, result in results.items()}
+    base = summaries["default"]["wall_s_per_action_median"]
+    print(f"machine: {machine_description()}; one process, the same {args.actions} actions for every row")
     print(
-        f"| {result['wall_s_per_action_median']:.3f} | {result['wall_s_per_action_mean']:.3f} | "
-        f"{result['steps_per_action_median']:.0f} | {result['ms_per_step']:.2f} | "
-        f"{result['deviation_mm_mean']:.2f} | {result['deviation_mm_max']:.2f} |"
+        "| simulator | wall s/action (median) | vs default | steps/action (motion + settle) | ms/step "
+        "| deviation mm (mean) | deviation mm (max) | time in solver / position / advance / python |"
     )
+    print("|---|---|---|---|---|---|---|---|")
+    for name, r in summaries.items():
+        print(
+            f"| {name} | {r['wall_s_per_action_median']:.3f} | {r['wall_s_per_action_median'] / base:.2f}x | "
+            f"{r['steps_per_action_median']:.0f} ({r['motion_steps_per_action_median']:.0f} + "
+            f"{r['settle_steps_per_action_median']:.0f}) | {r['ms_per_step']:.2f} | "
+            f"{r['deviation_mm_mean']:.2f} | {r['deviation_mm_max']:.2f} | "
+            f"{100 * r['share_constraint']:.0f}% / {100 * r['share_position']:.0f}% / "
+            f"{100 * r['share_advance']:.0f}% / {100 * r['share_python']:.0f}% |"
+        )
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+        Path(args.json).write_text(json.dumps(summaries, indent=1) + "\n")
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
@@ -353,6 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--actions", type=_positive_int, default=20, help="actions to time (default 20)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-reference", action="store_true", help="skip the (slow) converged reference")
+    p.add_argument(
+        "--compare", action="store_true", help="also run the faster settle-0.05 variant on the same actions (a ratio)"
+    )
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.set_defaults(func=_cmd_bench_sim)
 

@@ -160,3 +160,26 @@ def test_a_recorded_state_can_be_set_and_resimulated(short_trajectory):
     assert np.sqrt(np.square(sim.points() - trajectory.states[7]).sum(-1).mean()) < 6e-3
     with pytest.raises(ValueError, match=r"expected \(70, 3\) points"):
         sim.set_rope(trajectory.states[6][:10], 0)
+
+
+def test_bench_sim_compares_variants_on_the_same_actions_against_the_reference():
+    """The converged reference run as a variant deviates by exactly 0 (same numerics, same
+    states); every variant moves 25 steps per 50 mm action (0.4 m/s, 5 ms) and its profile
+    accounts for all of its wall time."""
+    from ropedreamer_core.sim.bench import REFERENCE_SETTLE_M_S, benchmark_simulator
+
+    scene = RopeSceneConfig(n_segments=10)
+    variants = {
+        "default": (scene, MotionConfig()),
+        "reference": (scene.converged_reference(), MotionConfig(settle_speed_m_s=REFERENCE_SETTLE_M_S)),
+    }
+    results = benchmark_simulator(n_actions=3, seed=2, variants=variants)
+    assert results["reference"].deviation_m.tolist() == [0.0, 0.0, 0.0]
+    assert 0 < results["default"].deviation_m.max() < 0.02  # a short rope: up to ~1 cm
+    for result in results.values():
+        assert result.motion_steps.tolist() == [25, 25, 25] and (result.settle_steps > 0).all()
+        summary = result.summary()
+        shares = [summary[f"share_{k}"] for k in ("position", "velocity", "actuation", "constraint", "advance")]
+        assert sum(shares) + summary["share_python"] == pytest.approx(1.0)
+        assert summary["share_constraint"] > 0.1 and summary["share_python"] > 0
+    assert results["reference"].summary()["ms_per_step"] > results["default"].summary()["ms_per_step"]

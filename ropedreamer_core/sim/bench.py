@@ -1,9 +1,13 @@
-"""Speed and fidelity benchmark of the simulator (``ropedreamer bench-sim``).
+"""Speed, profile and fidelity benchmark of the simulator (``ropedreamer bench-sim``).
 
-Speed: wall time, physics steps and ms per step of each action of one trajectory.
-Fidelity: from the state before each benchmarked action, the same action is simulated again with
-the converged reference numerics (:meth:`RopeSceneConfig.converged_reference`); the deviation is
-the mean over segments of the distance between the two resulting states [m].
+Every variant runs the same random actions, each from its own previous state (the states it
+would record in a dataset), side by side in one run, so their ratios share the machine's
+conditions. Per action: wall time, physics steps (motion / settle) and the deviation from the
+converged reference, i.e. the same action from the same state simulated with the tight numerics
+of :meth:`RopeSceneConfig.converged_reference` and settled to :data:`REFERENCE_SETTLE_M_S`; the
+deviation is the mean over segments of the distance between the two resulting states [m].
+The profile splits each variant's wall time by MuJoCo's own timers (collision and kinematics,
+constraint solver, integration) plus the Python around the steps.
 """
 
 from __future__ import annotations
@@ -11,68 +15,124 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import mujoco
 import numpy as np
 
 from ropedreamer_core.sim.protocol import sample_trajectory_plan
 from ropedreamer_core.sim.scene import RopeSceneConfig
 from ropedreamer_core.sim.simulator import MotionConfig, RopeSimulator
 
+REFERENCE_SETTLE_M_S = 0.01
+"""Settle speed of the reference [m/s] (the default simulator's criterion)."""
+VARIANTS: dict[str, tuple[RopeSceneConfig, MotionConfig]] = {
+    "default": (RopeSceneConfig(), MotionConfig()),
+    "settle-0.05": (RopeSceneConfig(), MotionConfig(settle_speed_m_s=0.05)),
+}
+"""``default``: the simulator that generates the datasets; ``settle-0.05``: the same, taking the
+rope as settled at 0.05 m/s instead of 0.01 m/s (``bench-sim --compare``: the fastest setting
+found within 2 mm of the reference; its ropes are still creeping, e.g. a rope put down is still
+up to 14 mm above the table, so it is not the default)."""
+_PROFILE_TIMERS = {
+    "position": mujoco.mjtTimer.mjTIMER_POSITION,
+    "velocity": mujoco.mjtTimer.mjTIMER_VELOCITY,
+    "actuation": mujoco.mjtTimer.mjTIMER_ACTUATION,
+    "constraint": mujoco.mjtTimer.mjTIMER_CONSTRAINT,
+    "advance": mujoco.mjtTimer.mjTIMER_ADVANCE,
+}
+"""MuJoCo timers of the step's phases (position: kinematics, inertia factorisation, collision;
+constraint: the solver; advance: the implicit integration with its factorisation)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class SimBenchmark:
-    """Per-action figures of one benchmark run (arrays of length ``n_actions``)."""
+    """Per-action figures of one variant (arrays of length ``n_actions``) and its profile."""
 
     wall_s: np.ndarray
-    steps: np.ndarray
+    motion_steps: np.ndarray
+    settle_steps: np.ndarray
     deviation_m: np.ndarray
+    profile_s: dict[str, float]
+    """Seconds in each phase of :data:`_PROFILE_TIMERS` over the run, and ``python`` (the rest)."""
+
+    @property
+    def steps(self) -> np.ndarray:
+        return self.motion_steps + self.settle_steps
 
     def summary(self) -> dict[str, float]:
+        total = float(self.wall_s.sum())
         return {
             "actions": int(self.wall_s.size),
             "wall_s_per_action_median": float(np.median(self.wall_s)),
             "wall_s_per_action_mean": float(np.mean(self.wall_s)),
             "steps_per_action_median": float(np.median(self.steps)),
-            "ms_per_step": float(1e3 * self.wall_s.sum() / self.steps.sum()),
+            "motion_steps_per_action_median": float(np.median(self.motion_steps)),
+            "settle_steps_per_action_median": float(np.median(self.settle_steps)),
+            "ms_per_step": float(1e3 * total / self.steps.sum()),
             "deviation_mm_mean": float(1e3 * np.mean(self.deviation_m)) if self.deviation_m.size else float("nan"),
             "deviation_mm_max": float(1e3 * np.max(self.deviation_m)) if self.deviation_m.size else float("nan"),
+            **{f"share_{phase}": seconds / total for phase, seconds in self.profile_s.items()},
         }
 
 
 def benchmark_simulator(
     n_actions: int = 20,
     seed: int = 0,
-    scene: RopeSceneConfig | None = None,
-    motion: MotionConfig | None = None,
-    reference_every: int = 1,
+    variants: dict[str, tuple[RopeSceneConfig, MotionConfig]] | None = None,
+    reference: bool = True,
     progress: bool = False,
-) -> SimBenchmark:
-    """Run ``n_actions`` random actions; compare every ``reference_every``-th against the reference
-    (0 skips the reference)."""
-    scene = scene or RopeSceneConfig()
-    motion = motion or MotionConfig()
-    fast = RopeSimulator(scene, motion)
-    reference = RopeSimulator(scene.converged_reference(), motion) if reference_every else None
+) -> dict[str, SimBenchmark]:
+    """Run ``n_actions`` random actions on each of ``variants`` (default :data:`VARIANTS`, all of
+    one rope); compares each against the converged reference unless ``reference`` is False."""
+    variants = variants or VARIANTS
+    sims = {name: RopeSimulator(scene, motion) for name, (scene, motion) in variants.items()}
+    scene = next(iter(sims.values())).scene
+    converged = None
+    if reference:
+        converged = RopeSimulator(scene.converged_reference(), MotionConfig(settle_speed_m_s=REFERENCE_SETTLE_M_S))
     plan = sample_trajectory_plan(np.random.default_rng(seed), scene.n_segments, n_actions)
-    fast.grasp(plan.grasp_segment)
-    wall, steps, deviation = [], [], []
+    for sim in sims.values():
+        sim.grasp(plan.grasp_segment)
+    figures = {name: {"wall": [], "motion": [], "settle": [], "deviation": []} for name in sims}
+    phases = {name: np.zeros(len(_PROFILE_TIMERS)) for name in sims}
     iterator = range(n_actions)
     if progress:
         from tqdm import tqdm
 
         iterator = tqdm(iterator, desc="bench-sim", unit="action")
     for t in iterator:
-        segment, dx, dy = plan.actions[t]
-        before = fast.physics_state()
-        steps_before = fast.steps.total
-        start = time.perf_counter()
-        fast.apply_action(int(segment), float(dx), float(dy))
-        wall.append(time.perf_counter() - start)
-        steps.append(fast.steps.total - steps_before)
-        if reference is not None and t % reference_every == 0:
-            reference.set_physics_state(before)
-            reference.apply_action(int(segment), float(dx), float(dy))
-            deviation.append(float(np.mean(np.linalg.norm(reference.points() - fast.points(), axis=1))))
-    return SimBenchmark(np.array(wall), np.array(steps), np.array(deviation))
+        segment, dx, dy = int(plan.actions[t][0]), float(plan.actions[t][1]), float(plan.actions[t][2])
+        for name, sim in sims.items():
+            start = sim.physics_state()
+            motion, settle, timers = sim.steps.motion, sim.steps.settle, _phase_seconds(sim)
+            began = time.perf_counter()
+            sim.apply_action(segment, dx, dy)
+            figures[name]["wall"].append(time.perf_counter() - began)
+            phases[name] += _phase_seconds(sim) - timers
+            figures[name]["motion"].append(sim.steps.motion - motion)
+            figures[name]["settle"].append(sim.steps.settle - settle)
+            if converged is not None:
+                converged.set_physics_state(start)
+                converged.apply_action(segment, dx, dy)
+                gap = np.linalg.norm(converged.points() - sim.points(), axis=1)
+                figures[name]["deviation"].append(float(np.mean(gap)))
+    results = {}
+    for name, sim in sims.items():
+        wall = np.array(figures[name]["wall"])
+        profile = dict(zip(_PROFILE_TIMERS, phases[name].tolist()))
+        profile["python"] = max(0.0, float(wall.sum()) - sum(profile.values()))
+        results[name] = SimBenchmark(
+            wall,
+            np.array(figures[name]["motion"]),
+            np.array(figures[name]["settle"]),
+            np.array(figures[name]["deviation"]),
+            profile,
+        )
+    return results
+
+
+def _phase_seconds(sim: RopeSimulator) -> np.ndarray:
+    """MuJoCo's accumulated seconds in each phase of :data:`_PROFILE_TIMERS` so far."""
+    return np.array([sim.data.timer[timer].duration for timer in _PROFILE_TIMERS.values()])
 
 
 def machine_description() -> str:

@@ -88,7 +88,7 @@ class RopeSimulator:
         )
         gripper = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, GRIPPER_BODY)
         self._mocap_id = int(self.model.body_mocapid[gripper])
-        self._start_offset = np.array([-self.scene.link_length_m / 2, 0.0, 0.0])
+        self._half_link_m = self.scene.link_length_m / 2
         self.steps = StepCounter()
         self.held_segment: int | None = None
         self._pick_height_m = 0.0
@@ -97,9 +97,10 @@ class RopeSimulator:
     # ----------------------------------------------------------------- read-outs
     def points(self) -> np.ndarray:
         """Recorded rope state: start point of every capsule, ``(L, 3)`` float64 [m]."""
-        xpos = self.data.xpos[self._body_ids]
-        xmat = self.data.xmat[self._body_ids].reshape(-1, 3, 3)
-        return xpos + xmat @ self._start_offset
+        # centre minus half a link along the body's x axis (xmat's first column); no BLAS call,
+        # whose idle OpenBLAS threads would spin on the cores the simulation needs
+        axis = self.data.xmat[self._body_ids][:, 0::3]
+        return self.data.xpos[self._body_ids] - self._half_link_m * axis
 
     def orientations(self) -> np.ndarray:
         """World orientation of every capsule, ``(L, 4)`` (w, x, y, z); local +x along the rope."""
