@@ -164,8 +164,8 @@ def test_a_recorded_state_can_be_set_and_resimulated(short_trajectory):
 
 def test_bench_sim_compares_variants_on_the_same_actions_against_the_reference():
     """The converged reference run as a variant deviates by exactly 0 (same numerics, same
-    states); every variant moves 25 steps per 50 mm action (0.4 m/s, 5 ms) and its profile
-    accounts for all of its wall time."""
+    states); every variant moves the 50 mm of an action in 0.125 s (0.4 m/s: 25 steps of 5 ms,
+    125 of the reference's 1 ms) and its profile accounts for all of its wall time."""
     from ropedreamer_core.sim.bench import REFERENCE_SETTLE_M_S, benchmark_simulator
 
     scene = RopeSceneConfig(n_segments=10)
@@ -176,8 +176,9 @@ def test_bench_sim_compares_variants_on_the_same_actions_against_the_reference()
     results = benchmark_simulator(n_actions=3, seed=2, variants=variants)
     assert results["reference"].deviation_m.tolist() == [0.0, 0.0, 0.0]
     assert 0 < results["default"].deviation_m.max() < 0.02  # a short rope: up to ~1 cm
-    for result in results.values():
-        assert result.motion_steps.tolist() == [25, 25, 25] and (result.settle_steps > 0).all()
+    for name, result in results.items():
+        assert result.motion_steps.tolist() == [round(0.125 / variants[name][0].timestep_s)] * 3
+        assert (result.settle_steps > 0).all()
         summary = result.summary()
         shares = [summary[f"share_{k}"] for k in ("position", "velocity", "actuation", "constraint", "advance")]
         assert sum(shares) + summary["share_python"] == pytest.approx(1.0)
