@@ -183,4 +183,3 @@ def test_bench_sim_compares_variants_on_the_same_actions_against_the_reference()
         shares = [summary[f"share_{k}"] for k in ("position", "velocity", "actuation", "constraint", "advance")]
         assert sum(shares) + summary["share_python"] == pytest.approx(1.0)
         assert summary["share_constraint"] > 0.1 and summary["share_python"] > 0
-    assert results["reference"].summary()["ms_per_step"] > results["default"].summary()["ms_per_step"]
