@@ -112,7 +112,7 @@ def _cmd_dataset_info(args: argparse.Namespace) -> None:
 def _cmd_bench_sim(args: argparse.Namespace) -> None:
     from ropedreamer_core.sim.bench import VARIANTS, benchmark_simulator, machine_description
 
-    variants = {name: VARIANTS[name] for name in ("default", *(("settle-0.05",) if args.compare else ()))}
+    variants = VARIANTS if args.compare else {"default": VARIANTS["default"]}
     results = benchmark_simulator(
         n_actions=args.actions, seed=args.seed, variants=variants, reference=not args.no_reference, progress=True
     )
@@ -135,6 +135,25 @@ def _cmd_bench_sim(args: argparse.Namespace) -> None:
         )
     if args.json:
         Path(args.json).write_text(json.dumps(summaries, indent=1) + "\n")
+
+
+def _cmd_bench_generate(args: argparse.Namespace) -> None:
+    from ropedreamer_core.data.generate import GenerationSpec
+    from ropedreamer_core.pipelines.generation_throughput import format_table, measure_throughput
+    from ropedreamer_core.sim.bench import machine_description
+    from ropedreamer_core.sim.scene import RopeSceneConfig
+
+    spec = GenerationSpec(
+        n_trajectories=args.trajectories,
+        n_actions=args.actions,
+        seed=args.seed,
+        shard_size=1,
+        scene=RopeSceneConfig(n_segments=args.segments),
+    )
+    result = measure_throughput(spec, args.out, workers=args.workers)
+    print(f"machine: {machine_description()}")
+    print(format_table(result), end="")
+    print(f"throughput.json and throughput.md in {args.out}")
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
@@ -350,6 +369,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard-size", type=_positive_int, default=10, help="trajectories per shard file (default 10)")
     p.set_defaults(func=_cmd_generate)
 
+    p = sub.add_parser(
+        "bench-generate", help="generation throughput: local backend with 1 and N workers, Ray backend, side by side"
+    )
+    p.add_argument("--out", required=True, help="scratch directory for the three datasets and the table")
+    p.add_argument("--trajectories", type=_positive_int, default=16, help="trajectories per run (default 16)")
+    p.add_argument("--actions", type=_positive_int, default=50, help="actions per trajectory (default 50)")
+    p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
+    p.add_argument("--workers", type=_positive_int, default=2, help="workers of the parallel runs (default 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_bench_generate)
+
     p = sub.add_parser("dataset-info", help="print a dataset's size and crossing statistics")
     p.add_argument("data", help="dataset directory")
     p.add_argument("--after-step", type=int, default=20, help="count states after this step (default 20)")
@@ -361,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-reference", action="store_true", help="skip the (slow) converged reference")
     p.add_argument(
-        "--compare", action="store_true", help="also run the faster settle-0.05 variant on the same actions (a ratio)"
+        "--compare", action="store_true", help="also run the variants of other settings on the same actions (ratios)"
     )
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.set_defaults(func=_cmd_bench_sim)

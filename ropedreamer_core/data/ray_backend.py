@@ -28,6 +28,16 @@ TASK_NAME = "ropedreamer_simulate_shard"
 """The Ray task's name; a worker running it shows ``ray::<name>`` as its process title."""
 
 
+def connect(workers: int, address: str | None = None) -> None:
+    """Join the cluster at ``address`` (or ``RAY_ADDRESS``), else start a local one of ``workers``
+    CPUs for this process."""
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    options = {"address": address} if address else {"num_cpus": workers}
+    ray.init(**options, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+
+
 def ray_shards(
     spec: GenerationSpec, shards: list[int], workers: int, address: str | None = None
 ) -> Iterator[ShardArrays]:
@@ -38,11 +48,9 @@ def ray_shards(
         import ray
     except ImportError:  # pragma: no cover - ray is in requirements.txt
         raise RuntimeError("the ray backend needs the ray package (pip install ray)") from None
-    address = address or os.environ.get("RAY_ADDRESS") or None
     started = not ray.is_initialized()
     if started:
-        options = {"address": address} if address else {"num_cpus": workers}
-        ray.init(**options, include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING)
+        connect(workers, address)
     try:
         task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(simulate_shard).options(name=TASK_NAME)
         spec_ref = ray.put(spec)

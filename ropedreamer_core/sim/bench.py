@@ -27,11 +27,15 @@ REFERENCE_SETTLE_M_S = 0.01
 VARIANTS: dict[str, tuple[RopeSceneConfig, MotionConfig]] = {
     "default": (RopeSceneConfig(), MotionConfig()),
     "settle-0.05": (RopeSceneConfig(), MotionConfig(settle_speed_m_s=0.05)),
+    "cg-8": (RopeSceneConfig(iterations=8), MotionConfig()),
+    "dt-7.5ms": (RopeSceneConfig(timestep_s=0.0075, grasp_timeconst_s=0.015), MotionConfig()),
+    "newton-5": (RopeSceneConfig(solver="Newton", iterations=5), MotionConfig()),
 }
-"""``default``: the simulator that generates the datasets; ``settle-0.05``: the same, taking the
-rope as settled at 0.05 m/s instead of 0.01 m/s (``bench-sim --compare``: the fastest setting
-found within 2 mm of the reference; its ropes are still creeping, e.g. a rope put down is still
-up to 14 mm above the table, so it is not the default)."""
+"""``default``: the simulator that generates the datasets; the others change one thing each
+(``bench-sim --compare`` runs them all on the same actions): ``settle-0.05`` takes the rope as
+settled at 0.05 m/s instead of 0.01 m/s (its ropes are still creeping: a rope put down is still
+up to 14 mm above the table); ``cg-8``: 8 solver iterations instead of 10; ``dt-7.5ms``: a 7.5 ms
+step (the grasp weld's time constant must then be 15 ms); ``newton-5``: the Newton solver."""
 _PROFILE_TIMERS = {
     "position": mujoco.mjtTimer.mjTIMER_POSITION,
     "velocity": mujoco.mjtTimer.mjTIMER_VELOCITY,
