@@ -4,6 +4,7 @@ the CLI, as a user would) and ends every process of it by process group."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -136,3 +137,19 @@ def test_a_killed_run_resumes_with_the_missing_shards(tmp_path, local_reference)
     assert {name: (tmp_path / name).read_bytes() for name in kept} == kept
     _assert_same_files(tmp_path, local_reference)
     assert np.isfinite(load_dataset(tmp_path).states).all()
+
+
+def test_bench_generate_times_three_runs_of_identical_bytes(tmp_path, capsys):
+    from ropedreamer_core.cli import main
+
+    code = main(["bench-generate", "--out", str(tmp_path), "--trajectories", "2", "--actions", "3", "--segments", "10"])
+    assert code == 0
+    result = json.loads((tmp_path / "throughput.json").read_text())
+    runs = [(r["backend"], r["workers"]) for r in result["runs"]]
+    assert runs == [("local", 1), ("local", 2), ("ray", 2)]
+    assert all(r["identical_to_local_1"] and r["trajectories_per_min"] > 0 for r in result["runs"])
+    hours = result["estimate"]["hours_on_cores"]
+    assert hours["1"] == pytest.approx(2 * hours["2"]) and hours["1"] > hours["64"] > 0
+    per_worker_actions = result["runs"][1]["trajectories_per_min"] / 2 * 3
+    assert hours["1"] == pytest.approx(10_000 * 100 / per_worker_actions / 60)
+    assert "| ray | 2 |" in capsys.readouterr().out

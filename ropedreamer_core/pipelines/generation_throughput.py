@@ -6,7 +6,8 @@ is timed apart (a cluster is started once, not per run; the worker processes' st
 every backend's run, as the local pool's does). Every run's shard files are compared with
 the first's byte for byte. Writes ``throughput.json`` and ``throughput.md``: trajectories per
 minute, each run's rate against the local backend's at the same worker count, and an estimate of
-the wall time for ``estimate_trajectories`` on 1 to 64 cores from the measured rate per worker
+the wall time for ``estimate_trajectories`` of ``estimate_actions`` (default: the paper's 10,000
+x 100, 1 M transitions) on 1 to 64 cores from the measured actions per minute per worker
 (assumes the per-worker rate holds as cores are added, which the Ray backend does not promise
 across nodes: network, start-up and stragglers come on top).
 """
@@ -48,7 +49,11 @@ def _timed_run(spec: GenerationSpec, out: Path, workers: int, backend: str) -> t
 
 
 def measure_throughput(
-    spec: GenerationSpec, out_dir: str | os.PathLike, workers: int = 2, estimate_trajectories: int = 10_000
+    spec: GenerationSpec,
+    out_dir: str | os.PathLike,
+    workers: int = 2,
+    estimate_trajectories: int = 10_000,
+    estimate_actions: int = 100,
 ) -> dict:
     """Generate ``spec`` with each backend (see the module docstring); returns the figures."""
     out = Path(out_dir)
@@ -76,13 +81,16 @@ def measure_throughput(
         local = next(r for r in rows if r["backend"] == "local" and r["workers"] == row["workers"])
         row["rate_vs_local_same_workers"] = row["trajectories_per_min"] / local["trajectories_per_min"]
     per_worker = rows[1]["trajectories_per_min"] / workers
+    actions_per_min = per_worker * spec.n_actions
+    transitions = estimate_trajectories * estimate_actions
     result = {
         "spec": {"trajectories": spec.n_trajectories, "actions": spec.n_actions, "segments": spec.scene.n_segments},
         "runs": rows,
         "per_worker_trajectories_per_min": per_worker,
         "estimate": {
             "trajectories": estimate_trajectories,
-            "hours_on_cores": {n: estimate_trajectories / (per_worker * n) / 60 for n in ESTIMATE_CORES},
+            "actions": estimate_actions,
+            "hours_on_cores": {n: transitions / (actions_per_min * n) / 60 for n in ESTIMATE_CORES},
         },
     }
     (out / "throughput.json").write_text(json.dumps(result, indent=1) + "\n")
@@ -109,7 +117,7 @@ def format_table(result: dict) -> str:
     hours = ", ".join(f"{n} cores: {h:.1f} h" for n, h in estimate["hours_on_cores"].items())
     lines += [
         "",
-        f"estimate for {estimate['trajectories']:,} trajectories of {spec['actions']} actions "
-        f"at {result['per_worker_trajectories_per_min']:.2f} trajectories/min per worker: {hours}",
+        f"estimate for {estimate['trajectories']:,} trajectories of {estimate['actions']} actions at the local "
+        f"backend's {result['per_worker_trajectories_per_min'] * spec['actions']:.0f} actions/min per worker: {hours}",
     ]
     return "\n".join(lines) + "\n"
