@@ -9,18 +9,28 @@ from __future__ import annotations
 import numpy as np
 
 
-def parse_action_plan(values: np.ndarray, n_segments: int, max_step_m: float, dims: list | None = None) -> np.ndarray:
+def parse_action_plan(
+    values: np.ndarray,
+    n_segments: int,
+    max_step_m: float,
+    dims: list | None = None,
+    max_actions: int | None = None,
+    held_segment: int | None = None,
+) -> np.ndarray:
     """Flat ``values`` (rows ``[segment, dx_m, dy_m]``) -> a checked ``(N, 3)`` float64 plan.
 
     ``dims`` is the Float64MultiArray layout; when given with two dimensions it must say
-    ``[N, 3]``. Refused: empty plans, a count that is not a multiple of 3, NaN/inf, segments that
-    are not integers in [0, n_segments), displacements longer than ``max_step_m``.
+    ``[N, 3]``. Refused: empty plans, a count that is not a multiple of 3, more than
+    ``max_actions`` actions, NaN/inf, segments that are not integers in [0, n_segments) or (when
+    ``held_segment`` is given) not the held one, displacements longer than ``max_step_m``.
     """
     values = np.asarray(values, dtype=np.float64).ravel()
     if values.size == 0:
         raise ValueError("empty action plan")
     if values.size % 3:
         raise ValueError(f"an action plan is rows [segment, dx, dy]: got {values.size} values, not a multiple of 3")
+    if max_actions is not None and values.size // 3 > max_actions:
+        raise ValueError(f"a plan of {values.size // 3} actions is longer than the limit of {max_actions}")
     if dims and len(dims) >= 2 and (dims[0][1] * dims[1][1] != values.size or dims[1][1] != 3):
         raise ValueError(
             f"layout says {dims[0][1]} x {dims[1][1]} but the plan holds {values.size} values in rows of 3"
@@ -34,6 +44,12 @@ def parse_action_plan(values: np.ndarray, n_segments: int, max_step_m: float, di
     if bad.any():
         row = int(np.argmax(bad))
         raise ValueError(f"action {row}: segment {segment[row]:g} is not an integer in [0, {n_segments - 1}]")
+    if held_segment is not None and (segment != held_segment).any():
+        row = int(np.argmax(segment != held_segment))
+        raise ValueError(
+            f"action {row} moves segment {segment[row]:g}, but the gripper holds segment {held_segment} "
+            "(see rope/held_segment)"
+        )
     step = np.hypot(plan[:, 1], plan[:, 2])
     if (step > max_step_m).any():
         row = int(np.argmax(step))

@@ -15,6 +15,7 @@ import numpy as np
 from mcap import records
 from mcap.stream_reader import StreamReader
 
+from ropedreamer_core import interfaces
 from ropedreamer_core.messages.codec import (
     ExecutedAction,
     ForecastData,
@@ -25,7 +26,7 @@ from ropedreamer_core.messages.codec import (
 )
 from ropedreamer_core.pairing import Dropped, Pairing, Start, Step
 
-STATE, EXECUTED, FORECAST = "/rope/state", "/rope/executed_action", "/rope/forecast"
+STATE, EXECUTED, FORECAST = (t.resolved() for t in (interfaces.STATE, interfaces.EXECUTED_ACTION, interfaces.FORECAST))
 NEEDED = (STATE, EXECUTED)
 
 

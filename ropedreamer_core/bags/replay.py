@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ropedreamer_core.bags.reader import RopeBag, Transitions, pair_transitions, read_rope_bag
+from ropedreamer_core.bags.reader import FORECAST, RopeBag, Transitions, pair_transitions, read_rope_bag
 from ropedreamer_core.data import manifest as manifest_io
 from ropedreamer_core.evaluation.metrics import rmse_mm, topology_matches
 
@@ -77,8 +77,8 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     from ropedreamer_core.plots import plot_rmse_per_step, plot_topology_per_step
 
     bag: RopeBag = read_rope_bag(path)
-    if "/rope/forecast" not in bag.topics:
-        raise ValueError(f"{path} has no /rope/forecast topic to score")
+    if FORECAST not in bag.topics:
+        raise ValueError(f"{path} has no {FORECAST} topic to score")
     pairs = pair_transitions(bag)
     horizon = max((len(f.positions) for _, f in bag.forecasts), default=0)
     errors = np.full((len(bag.forecasts), horizon), np.nan)

@@ -15,25 +15,18 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-ROPE_TOPICS = {
-    "/rope/state": "geometry_msgs/msg/PoseArray",
-    "/rope/action": "std_msgs/msg/Float64MultiArray",
-    "/rope/executed_action": "std_msgs/msg/Float64MultiArray",
-    "/rope/forecast": "trajectory_msgs/msg/MultiDOFJointTrajectory",
-    "/rope/forecast/markers": "visualization_msgs/msg/MarkerArray",
-}
-"""Topic name -> ROS 2 type name of everything the node set publishes."""
+from ropedreamer_core.interfaces import topic_types
 
 _NEVER = QosTime(0x7FFFFFFF, 0xFFFFFFFF)  # rosbag2's "infinite" duration
 
 
-def qos_profile(depth: int, reliable: bool = True) -> Qos:
-    """A KEEP_LAST / volatile QoS record as rosbag2 stores it in the metadata."""
+def qos_profile(depth: int, reliable: bool = True, latched: bool = False) -> Qos:
+    """A KEEP_LAST QoS record (transient local when ``latched``) as rosbag2 stores it."""
     return Qos(
         history=QosHistory.KEEP_LAST,
         depth=depth,
         reliability=QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
-        durability=QosDurability.VOLATILE,
+        durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
         deadline=_NEVER,
         lifespan=_NEVER,
         liveliness=QosLiveliness.AUTOMATIC,
@@ -48,7 +41,13 @@ class BagWriter:
     ``path`` must not exist yet (rosbag2 convention: a new directory per bag).
     """
 
-    def __init__(self, path: str | os.PathLike, topics: dict[str, str] | None = None, qos: Qos | None = None):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        topics: dict[str, str] | None = None,
+        qos: Qos | None = None,
+        latched: frozenset[str] = frozenset(),
+    ):
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(f"bag {self.path} exists already; choose a new output directory")
@@ -57,9 +56,15 @@ class BagWriter:
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         profile = qos or qos_profile(depth=100)
+        latched_profile = qos_profile(1, latched=True)
         self._connections = {
-            topic: self._writer.add_connection(topic, msgtype, typestore=typestore, offered_qos_profiles=[profile])
-            for topic, msgtype in (topics or ROPE_TOPICS).items()
+            topic: self._writer.add_connection(
+                topic,
+                msgtype,
+                typestore=typestore,
+                offered_qos_profiles=[latched_profile if topic in latched else profile],
+            )
+            for topic, msgtype in (topics or topic_types()).items()
         }
         self.counts = {topic: 0 for topic in self._connections}
         self._closed = False

@@ -1,21 +1,27 @@
 # Parameters of the RopeDreamer node set (ros2 launch ropedreamer_ros ropedreamer.launch.py).
+# `ros2 param describe /rope_sim <name>` shows each one's description and range; a bad value
+# stops the node with one line, a misspelt name is logged with the closest known one.
 rope_sim:
   ros__parameters:
     segments: 70            # rope segments L
     link_length_m: 0.01     # [m]
     seed: 0                 # picks the held segment when grasp_segment is -1
-    grasp_segment: -1
-    state_rate_hz: 2.0      # /rope/state republished at this rate [Hz]
-    max_step_m: 0.1         # longest accepted action displacement [m]
+    grasp_segment: -1       # held at start (published on rope/held_segment, latched)
+    regrasp: false          # true: a plan on another segment re-grasps; false: it is refused
+    state_rate_hz: 2.0      # rope/state republished at this rate [Hz] (runtime)
+    max_step_m: 0.1         # longest accepted action displacement [m] (runtime)
+    max_plan_actions: 1000  # longest accepted plan (runtime)
     queue_depth: 4          # plans waiting while one executes
     frame_id: world
 rope_predictor:
   ros__parameters:
     checkpoint: ""          # a best.pt from `ropedreamer train`; empty: the shipped checkpoint
-    horizon: 50             # forecast steps per plan
+    horizon: 50             # forecast steps per plan (runtime)
     warmup: 5               # observed steps filtered into the latent state
-    max_step_m: 0.1
-    link_tolerance: 0.1     # relative link-length error accepted in /rope/state
+    max_step_m: 0.1         # (runtime)
+    max_plan_actions: 1000  # (runtime)
+    link_tolerance: 0.1     # relative link-length error accepted in rope/state (runtime)
+    stale_after_s: 5.0      # warn when the newest state is older at a plan [s] (runtime)
     threads: 1              # torch threads for inference
     frame_id: world
 rope_recorder:

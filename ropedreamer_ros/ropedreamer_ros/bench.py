@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ropedreamer_core import interfaces
 from ropedreamer_ros.processes import start_installed_node, wait_for_log
 
 
@@ -67,15 +68,15 @@ def main() -> None:
         received: list[float] = []
         node.create_subscription(
             MultiDOFJointTrajectory,
-            "/rope/forecast",
+            interfaces.FORECAST.name,
             lambda b: (decode_forecast(b), received.append(time.perf_counter())),
             10,
             raw=True,
         )
         state_pub = node.create_publisher(
-            PoseArray, "/rope/state", QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+            PoseArray, interfaces.STATE.name, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         )
-        plan_pub = node.create_publisher(Float64MultiArray, "/rope/action", 10)
+        plan_pub = node.create_publisher(Float64MultiArray, interfaces.ACTION.name, 10)
         rope = np.column_stack(
             [
                 config.link_length_m * np.arange(config.n_segments),
@@ -84,7 +85,7 @@ def main() -> None:
             ]
         )
         rng = np.random.default_rng(0)
-        while node.count_subscribers("/rope/action") < 2 or node.count_subscribers("/rope/state") < 2:
+        while node.count_subscribers(interfaces.ACTION.name) < 2 or node.count_subscribers(interfaces.STATE.name) < 2:
             rclpy.spin_once(node, timeout_sec=0.05)
         while "first rope state" not in (work / "predictor.log").read_text():
             state_pub.publish(encode_pose_array(rope))
@@ -131,7 +132,7 @@ def main() -> None:
     from rosbags.highlevel import AnyReader
 
     with AnyReader([work / "bag"]) as reader:
-        times = np.array([t for c, t, _ in reader.messages() if c.topic == "/rope/state"])
+        times = np.array([t for c, t, _ in reader.messages() if c.topic == interfaces.STATE.resolved()])
     for i, (rate, sent, begin, end) in enumerate(phases):
         until = phases[i + 1][2] if i + 1 < len(phases) else end + 3_000_000_000  # the 1 s pause before the next rate
         got = int(((times >= begin) & (times < until)).sum())

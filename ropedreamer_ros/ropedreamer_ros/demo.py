@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ropedreamer_core import interfaces
 from ropedreamer_ros.processes import start_installed_node, wait_for_log
 
 WARMUP, HORIZON = 5, 50
@@ -84,14 +85,16 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     forecasts, executed = [], []
     probe.create_subscription(
         MultiDOFJointTrajectory,
-        "/rope/forecast",
+        interfaces.FORECAST.name,
         lambda b: forecasts.append((time.perf_counter(), decode_forecast(b))),
         10,
         raw=True,
     )
-    probe.create_subscription(Float64MultiArray, "/rope/executed_action", lambda m: executed.append(list(m.data)), 100)
-    probe.create_subscription(PoseArray, "/rope/state", lambda b: None, 10, raw=True)
-    plans = probe.create_publisher(Float64MultiArray, "/rope/action", 10)
+    probe.create_subscription(
+        Float64MultiArray, interfaces.EXECUTED_ACTION.name, lambda m: executed.append(list(m.data)), 100
+    )
+    probe.create_subscription(PoseArray, interfaces.STATE.name, lambda b: None, 10, raw=True)
+    plans = probe.create_publisher(Float64MultiArray, interfaces.ACTION.name, 10)
 
     def spin_until(condition, what: str, timeout_s: float = 120.0) -> None:
         deadline = time.monotonic() + timeout_s
@@ -112,7 +115,10 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
         _wait_log(*nodes["recorder"], "recording")
         _wait_log(*nodes["sim"], "waiting for plans")
         _wait_log(*nodes["predictor"], "first rope state received")
-        spin_until(lambda: probe.count_subscribers("/rope/action") >= 3, "the nodes to subscribe to /rope/action")
+        spin_until(
+            lambda: probe.count_subscribers(interfaces.ACTION.name) >= 3,
+            f"the nodes to subscribe to {interfaces.ACTION.name}",
+        )
         settle = time.monotonic() + 2.0  # let every node discover every other (the recorder must see all publishers)
         spin_until(lambda: time.monotonic() > settle, "discovery")
         print(f"[2/5] {WARMUP} warm-up actions, then a plan of {HORIZON} actions on segment {grasp} ...", flush=True)

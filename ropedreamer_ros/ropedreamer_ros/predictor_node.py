@@ -1,12 +1,18 @@
 """``ros2 run ropedreamer_ros predictor``: 50-step rope forecasts for every action plan.
 
-Subscribes ``/rope/state`` and ``/rope/executed_action`` (the observed trajectory, filtered into
-the model's latent state over the last ``warmup`` steps, as in the paper's protocol) and
-``/rope/action`` (plans). For each plan it publishes ``/rope/forecast``
+Topics (relative names, :mod:`ropedreamer_core.interfaces`): subscribes ``rope/state`` and
+``rope/executed_action`` (the observed trajectory, filtered into the model's latent state over
+the last ``warmup`` steps, as in the paper's protocol), ``rope/held_segment`` (latched) and
+``rope/action`` (plans). For each plan it publishes ``rope/forecast``
 (trajectory_msgs/MultiDOFJointTrajectory: one point per planned action up to ``horizon``, one
 transform per rope point, stamped with the stamp of the state the forecast starts from), written
 as CDR bytes straight from the arrays, and, only while someone subscribes, RViz line strips on
-``/rope/forecast/markers``. Plan-to-publish latency is logged at debug level.
+``rope/forecast/markers`` (a DELETEALL first, so a shorter forecast leaves no old strips).
+
+A plan that moves another segment than the held one is refused with a warning (the models were
+trained on held-segment actions only). When the newest state is older than ``stale_after_s`` a
+plan still gets its forecast, with a warning that the sim may have stopped. Plan-to-publish
+latency is logged at debug level.
 """
 
 from __future__ import annotations
@@ -17,10 +23,11 @@ import numpy as np
 import torch
 from geometry_msgs.msg import Point, PoseArray
 from rclpy.node import Node
-from std_msgs.msg import ColorRGBA, Float64MultiArray
+from std_msgs.msg import ColorRGBA, Float64MultiArray, Int32
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ropedreamer_core import interfaces
 from ropedreamer_core.history import ObservationHistory
 from ropedreamer_core.messages.codec import (
     decode_executed_action,
@@ -30,26 +37,31 @@ from ropedreamer_core.messages.codec import (
 )
 from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
 from ropedreamer_core.plans import check_rope_state, parse_action_plan
+from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, run
+from ropedreamer_ros.topics import qos_of
 
-QOS_DEPTH = 10
-TRAJECTORY_QOS_DEPTH = 100
-"""Depth of the /rope/state and /rope/executed_action subscriptions: every step of a burst of
-short-rope actions must reach the history (a lost one cuts it)."""
+PARAMS = [
+    Param("checkpoint", "", "a best.pt from `ropedreamer train`; empty: the shipped checkpoint"),
+    Param("horizon", 50, "forecast steps per plan (a longer plan is cut)", low=1, high=10_000, runtime=True),
+    Param("warmup", 5, "observed steps filtered into the latent state", low=1, high=1000),
+    Param("max_step_m", 0.1, "longest accepted action displacement [m]", low=0.0, high=10.0, runtime=True),
+    Param("max_plan_actions", 1000, "longest accepted plan [actions]", low=1, high=1_000_000, runtime=True),
+    Param("link_tolerance", 0.1, "relative link-length error accepted in rope/state", low=0.0, high=1.0, runtime=True),
+    Param("stale_after_s", 5.0, "warn when the newest state is older than this at a plan [s]", low=0.0, runtime=True),
+    Param("threads", 1, "torch threads for inference (1 is as fast at batch 1 and leaves a core)", low=1, high=256),
+    Param("frame_id", "world", "frame of the forecast markers"),
+]
 
 
 class PredictorNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_predictor")
-        path = self.declare_parameter("checkpoint", "").value  # empty: the shipped checkpoint
-        self.horizon = self.declare_parameter("horizon", 50).value
-        warmup = self.declare_parameter("warmup", 5).value
-        self.max_step_m = self.declare_parameter("max_step_m", 0.1).value
-        self.link_tolerance = self.declare_parameter("link_tolerance", 0.1).value
-        self.frame_id = self.declare_parameter("frame_id", "world").value
-        torch.set_num_threads(
-            self.declare_parameter("threads", 1).value
-        )  # batch-1 inference: 1 is as fast, and leaves the sim a core
+        p = declare(self, PARAMS, lambda name, value: setattr(self, name, value))
+        path, warmup = p["checkpoint"], p["warmup"]
+        self.horizon, self.max_step_m, self.max_plan_actions = p["horizon"], p["max_step_m"], p["max_plan_actions"]
+        self.link_tolerance, self.stale_after_s, self.frame_id = p["link_tolerance"], p["stale_after_s"], p["frame_id"]
+        torch.set_num_threads(p["threads"])
         try:
             if not path:
                 from ropedreamer_core.pretrained import default_checkpoint
@@ -62,13 +74,17 @@ class PredictorNode(Node):
         self.n_points = self.forecaster.n_segments
         self.history = ObservationHistory(warmup)
         self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does
-        self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, "/rope/forecast", QOS_DEPTH)
-        self.marker_pub = self.create_publisher(MarkerArray, "/rope/forecast/markers", QOS_DEPTH)
-        self.create_subscription(PoseArray, "/rope/state", self.on_state, TRAJECTORY_QOS_DEPTH, raw=True)
+        self.held_segment: int | None = None  # from rope/held_segment; None: not heard yet
+        self._state_received_at: float | None = None  # time.monotonic() of the newest state
+        i = interfaces
+        self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, i.FORECAST.name, qos_of(i.FORECAST))
+        self.marker_pub = self.create_publisher(MarkerArray, i.FORECAST_MARKERS.name, qos_of(i.FORECAST_MARKERS))
+        self.create_subscription(PoseArray, i.STATE.name, self.on_state, qos_of(i.STATE), raw=True)
         self.create_subscription(
-            Float64MultiArray, "/rope/executed_action", self.on_executed, TRAJECTORY_QOS_DEPTH, raw=True
+            Float64MultiArray, i.EXECUTED_ACTION.name, self.on_executed, qos_of(i.EXECUTED_ACTION), raw=True
         )
-        self.create_subscription(Float64MultiArray, "/rope/action", self.on_plan, QOS_DEPTH, raw=True)
+        self.create_subscription(Int32, i.HELD_SEGMENT.name, self.on_held_segment, qos_of(i.HELD_SEGMENT))
+        self.create_subscription(Float64MultiArray, i.ACTION.name, self.on_plan, qos_of(i.ACTION), raw=True)
         self.get_logger().info(f"{checkpoint.name} from {path} ready for ropes of {self.n_points} points")
 
     def on_state(self, data: bytes) -> None:
@@ -78,8 +94,9 @@ class PredictorNode(Node):
                 state.positions, self.n_points, self.forecaster.link_length_m, self.link_tolerance
             )
         except ValueError as error:
-            self.get_logger().warning(f"ignored a state on /rope/state: {error}")
+            self.get_logger().warning(f"ignored a state on {self.resolve_topic_name(interfaces.STATE.name)}: {error}")
             return
+        self._state_received_at = time.monotonic()
         if not self.history.ready:
             self.get_logger().info("first rope state received: forecasting plans from now on")
         self._log_pairing(self.history.add_state(positions, state.stamp))
@@ -90,9 +107,14 @@ class PredictorNode(Node):
             dims, executed = decode_executed_action(data)
             parse_action_plan(executed.action, self.n_points, self.max_step_m, dims)
         except ValueError as error:
-            self.get_logger().warning(f"ignored /rope/executed_action: {error}")
+            self.get_logger().warning(f"ignored {self.resolve_topic_name(interfaces.EXECUTED_ACTION.name)}: {error}")
             return
         self._log_pairing(self.history.add_action(executed))
+
+    def on_held_segment(self, message: Int32) -> None:
+        if message.data != self.held_segment:
+            self.get_logger().info(f"the sim holds segment {message.data}: plans must move it")
+        self.held_segment = int(message.data)
 
     def _log_pairing(self, notes: list[str]) -> None:
         """What the history could not pair, or where it restarted (a sim reset, a lost message)."""
@@ -103,13 +125,21 @@ class PredictorNode(Node):
         start = time.perf_counter()
         try:
             dims, values = decode_float64_multiarray(data)
-            plan = parse_action_plan(values, self.n_points, self.max_step_m, dims)[: self.horizon]
+            plan = parse_action_plan(
+                values, self.n_points, self.max_step_m, dims, self.max_plan_actions, self.held_segment
+            )[: self.horizon]
         except ValueError as error:
-            self.get_logger().warning(f"ignored a plan on /rope/action: {error}")
+            self.get_logger().warning(f"ignored a plan on {self.resolve_topic_name(interfaces.ACTION.name)}: {error}")
             return
         if not self.history.ready:
             self.get_logger().warning("got a plan before any rope state: no forecast")
             return
+        age_s = time.monotonic() - self._state_received_at
+        if age_s > self.stale_after_s:
+            self.get_logger().warning(
+                f"the newest rope state is {age_s:.1f} s old (stale_after_s {self.stale_after_s:g}): "
+                "forecasting from it, but is the sim still running?"
+            )
         window = self.history.window()
         points, frames = self.forecaster.forecast_poses(self._current_belief(), plan[None])
         points = points[0].numpy().astype(np.float64)
@@ -129,8 +159,12 @@ class PredictorNode(Node):
 
 
 def forecast_markers(points: np.ndarray, frame_id: str, stamp) -> MarkerArray:
-    """One LINE_STRIP per forecast step ``points (H, L, 3)`` [m], red fading to blue."""
-    markers = MarkerArray()
+    """A DELETEALL, then one LINE_STRIP per forecast step ``points (H, L, 3)`` [m], red fading
+    to blue (so a shorter forecast leaves none of the previous one's strips)."""
+    clear = Marker()
+    clear.header.frame_id = frame_id
+    clear.ns, clear.action = "rope_forecast", Marker.DELETEALL
+    markers = MarkerArray(markers=[clear])
     horizon = len(points)
     for k, rope in enumerate(points):
         marker = Marker()

@@ -1,8 +1,10 @@
-"""``ros2 run ropedreamer_ros recorder``: every ``/rope/*`` topic into a rosbag2 MCAP bag.
+"""``ros2 run ropedreamer_ros recorder``: every topic of the node set into a rosbag2 MCAP bag.
 
-Raw (serialized) subscriptions: messages are stored as received, never deserialized. Parameter
-``output_dir``: the bag directory to create (default ``rope_<date>_<time>`` in the working
-directory). On SIGINT / SIGTERM the bag is closed and readable with every message received.
+Subscribes every topic of :data:`ropedreamer_core.interfaces.TOPICS` under the node's namespace
+(``/rope/...`` by default; ``-r __ns:=/r1`` records ``/r1/rope/...``) and stores the messages
+as received (serialized), under their resolved names. Parameter ``output_dir``: the bag
+directory to create (default ``rope_<date>_<time>`` in the working directory). On SIGINT /
+SIGTERM the bag is closed and readable with every message received.
 """
 
 from __future__ import annotations
@@ -11,12 +13,15 @@ import importlib
 import time
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from ropedreamer_core.bags.writer import ROPE_TOPICS, BagWriter, qos_profile
+from ropedreamer_core import interfaces
+from ropedreamer_core.bags.writer import BagWriter, qos_profile
+from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, run
+from ropedreamer_ros.topics import qos_of
 
 QOS_DEPTH = 1000
+PARAMS = [Param("output_dir", "", "bag directory to create; empty: rope_<date>_<time>")]
 
 
 def message_class(type_name: str):
@@ -28,15 +33,23 @@ def message_class(type_name: str):
 class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_recorder")
-        output = self.declare_parameter("output_dir", "").value or time.strftime("rope_%Y%m%d_%H%M%S")
+        output = declare(self, PARAMS)["output_dir"] or time.strftime("rope_%Y%m%d_%H%M%S")
+        names = {topic: self.resolve_topic_name(topic.name) for topic in interfaces.TOPICS}
         try:
-            self.bag = BagWriter(output, ROPE_TOPICS, qos_profile(QOS_DEPTH))
+            self.bag = BagWriter(
+                output,
+                {names[topic]: topic.type_name for topic in interfaces.TOPICS},
+                qos_profile(QOS_DEPTH),
+                latched=frozenset(names[topic] for topic in interfaces.TOPICS if topic.latched),
+            )
         except (FileExistsError, OSError) as error:
             raise StartupError(f"cannot create the bag: {error}") from None
-        qos = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-        for topic, type_name in ROPE_TOPICS.items():
-            self.create_subscription(message_class(type_name), topic, self._writer_for(topic), qos, raw=True)
-        self.get_logger().info(f"recording {', '.join(ROPE_TOPICS)} into {output}")
+        for topic in interfaces.TOPICS:
+            qos = qos_of(topic, depth=topic.depth if topic.latched else QOS_DEPTH)
+            self.create_subscription(
+                message_class(topic.type_name), topic.name, self._writer_for(names[topic]), qos, raw=True
+            )
+        self.get_logger().info(f"recording {', '.join(names.values())} into {output}")
 
     def _writer_for(self, topic: str):
         def write(data: bytes) -> None:

@@ -1,17 +1,23 @@
 """``ros2 run ropedreamer_ros sim``: the MuJoCo rope, driven by action plans.
 
-Subscribes ``/rope/action`` (std_msgs/Float64MultiArray, rows ``[segment, dx_m, dy_m]``);
-publishes ``/rope/state`` (geometry_msgs/PoseArray, frame ``world``: one pose per rope point, the
-capsule's orientation; stamped when the state was reached, republished byte-identical) at
-``state_rate_hz`` and after every executed action, and ``/rope/executed_action``
-(Float64MultiArray ``[segment, dx, dy]`` whose layout label names the stamps of the state the
-action started from and of the state it produced, see
-:func:`ropedreamer_core.messages.codec.encode_executed_action`) just before that state. When the
-physics becomes unstable the rope is reset (straight, the action's segment grasped again) and the
-executed action is marked ``reset``: its state is the reset rope, not the action's outcome.
-Plans run in arrival order on a worker thread; at most ``queue_depth`` wait, more are logged and
-dropped. The rope starts as the dataset's trajectories do: straight, with ``grasp_segment``
-(random from ``seed`` when -1) lifted 50 mm and held.
+Topics (relative names, :mod:`ropedreamer_core.interfaces`): subscribes ``rope/action``
+(std_msgs/Float64MultiArray, rows ``[segment, dx_m, dy_m]``); publishes ``rope/state``
+(geometry_msgs/PoseArray, frame ``frame_id``: one pose per rope point, the capsule's
+orientation; stamped when the state was reached, republished byte-identical) at
+``state_rate_hz`` and after every executed action, ``rope/executed_action`` (Float64MultiArray
+``[segment, dx, dy]`` whose layout label names the stamps of the state the action started from
+and of the state it produced, see :func:`ropedreamer_core.messages.codec.encode_executed_action`)
+just before that state, and ``rope/held_segment`` (std_msgs/Int32, latched). Service
+``rope/reset`` (std_srvs/Trigger): a straight rope, the held segment grasped again, published as
+a ``reset`` executed action.
+
+Grasp: the rope starts as the dataset's trajectories do, straight, with ``grasp_segment``
+(random from ``seed`` when -1) lifted 50 mm and held. A plan that moves another segment is
+refused with a warning unless ``regrasp`` is true; then the held segment is put down and the new
+one lifted before the action (a motion the shipped models never saw in training), and
+``rope/held_segment`` says so. When the physics becomes unstable the rope is reset the same way
+and the executed action is marked ``reset``. Plans run in arrival order on a worker thread; at
+most ``queue_depth`` wait, more are logged and dropped.
 """
 
 from __future__ import annotations
@@ -20,62 +26,90 @@ import queue
 import threading
 
 import numpy as np
+import rclpy
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Int32
+from std_srvs.srv import Trigger
 
+from ropedreamer_core import interfaces
 from ropedreamer_core.messages.codec import Stamp, decode_float64_multiarray, encode_executed_action, encode_pose_array
 from ropedreamer_core.plans import parse_action_plan
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator, SimulationUnstable
+from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, run, stamp_of
+from ropedreamer_ros.topics import qos_of
 
-QOS_DEPTH = 10
-TRAJECTORY_QOS_DEPTH = 100
-"""Depth of /rope/state and /rope/executed_action: a short rope executes an action every few
-milliseconds, and a reliable KEEP_LAST writer overwrites samples a slow reader has not taken;
-100 covers a 50-action plan with the republished states in between."""
+PARAMS = [
+    Param("segments", 70, "rope segments L", low=3, high=1000),
+    Param("link_length_m", 0.01, "segment length [m]", low=1e-4, high=1.0),
+    Param("seed", 0, "picks the held segment when grasp_segment is -1"),
+    Param("grasp_segment", -1, "segment held at start; -1: random from seed", low=-1),
+    Param("regrasp", False, "a plan on another segment re-grasps (else it is refused)", runtime=True),
+    Param("state_rate_hz", 2.0, "rope/state republished at this rate [Hz]", low=0.01, high=1000.0, runtime=True),
+    Param("max_step_m", 0.1, "longest accepted action displacement [m]", low=0.0, high=10.0, runtime=True),
+    Param("max_plan_actions", 1000, "longest accepted plan [actions]", low=1, high=1_000_000, runtime=True),
+    Param("queue_depth", 4, "plans waiting while one executes", low=1, high=1000),
+    Param("frame_id", "world", "frame of rope/state"),
+]
 
 
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_sim")
-        segments = self.declare_parameter("segments", 70).value
-        link_length_m = self.declare_parameter("link_length_m", 0.01).value
-        seed = self.declare_parameter("seed", 0).value
-        grasp = self.declare_parameter("grasp_segment", -1).value
-        rate_hz = self.declare_parameter("state_rate_hz", 2.0).value
-        self.max_step_m = self.declare_parameter("max_step_m", 0.1).value
-        self.frame_id = self.declare_parameter("frame_id", "world").value
-        depth = self.declare_parameter("queue_depth", 4).value
+        p = declare(self, PARAMS, self._apply)
+        self.regrasp, self.max_step_m, self.max_plan_actions = p["regrasp"], p["max_step_m"], p["max_plan_actions"]
+        self.frame_id = p["frame_id"]
         try:
-            self.sim = RopeSimulator(RopeSceneConfig(n_segments=segments, link_length_m=link_length_m))
+            self.sim = RopeSimulator(RopeSceneConfig(n_segments=p["segments"], link_length_m=p["link_length_m"]))
         except ValueError as error:
             raise StartupError(f"cannot build the rope: {error}") from None
+        grasp = p["grasp_segment"]
         if grasp < 0:
-            grasp = int(np.random.default_rng(seed).integers(segments))
-        if grasp >= segments:
-            raise StartupError(f"grasp_segment {grasp} is not a segment of a {segments}-segment rope")
+            grasp = int(np.random.default_rng(p["seed"]).integers(p["segments"]))
+        if grasp >= p["segments"]:
+            raise StartupError(f"grasp_segment {grasp} is not a segment of a {p['segments']}-segment rope")
         self.sim.grasp(grasp)
-        self.state_pub = self.create_publisher(PoseArray, "/rope/state", TRAJECTORY_QOS_DEPTH)
-        self.executed_pub = self.create_publisher(Float64MultiArray, "/rope/executed_action", TRAJECTORY_QOS_DEPTH)
-        self.create_subscription(Float64MultiArray, "/rope/action", self.on_plan, QOS_DEPTH, raw=True)
-        self.plans: queue.Queue = queue.Queue(maxsize=depth)
-        self._lock = threading.Lock()
+        self.state_pub = self.create_publisher(PoseArray, interfaces.STATE.name, qos_of(interfaces.STATE))
+        self.executed_pub = self.create_publisher(
+            Float64MultiArray, interfaces.EXECUTED_ACTION.name, qos_of(interfaces.EXECUTED_ACTION)
+        )
+        self.held_pub = self.create_publisher(Int32, interfaces.HELD_SEGMENT.name, qos_of(interfaces.HELD_SEGMENT))
+        self.create_subscription(
+            Float64MultiArray, interfaces.ACTION.name, self.on_plan, qos_of(interfaces.ACTION), raw=True
+        )
+        self.create_service(Trigger, interfaces.RESET_SERVICE, self.on_reset)
+        self.plans: queue.Queue = queue.Queue(maxsize=p["queue_depth"])
+        self._sim_lock = threading.Lock()  # the simulator: the worker's actions, resets
+        self._lock = threading.Lock()  # the published state: never between an action and its state
         self._stopping = threading.Event()
         self._state_stamp = stamp_of(self)
         self._state_bytes = self._encode_state(self._state_stamp)
         self.executed = 0
-        self.create_timer(1.0 / rate_hz, self.publish_state)
+        self._timer = self.create_timer(1.0 / p["state_rate_hz"], self.publish_state)
         self._worker = threading.Thread(target=self._execute_plans, name="rope-sim", daemon=True)
         self._worker.start()
         self.publish_state()
+        self._publish_held()
         self.get_logger().info(
-            f"rope of {segments} segments ready, segment {grasp} held; waiting for plans on /rope/action"
+            f"rope of {p['segments']} segments ready, segment {grasp} held (rope/held_segment); "
+            f"waiting for plans on {self.resolve_topic_name(interfaces.ACTION.name)}"
         )
+
+    def _apply(self, name: str, value: object) -> None:
+        """An accepted runtime parameter change takes effect here."""
+        if name == "state_rate_hz":
+            self._timer.timer_period_ns = int(1e9 / value)
+            self._timer.reset()
+        elif name in ("regrasp", "max_step_m", "max_plan_actions"):
+            setattr(self, name, value)
 
     def _encode_state(self, stamp: Stamp) -> bytes:
         orientations = self.sim.orientations()[:, [1, 2, 3, 0]]  # (w, x, y, z) -> ROS (x, y, z, w)
         return encode_pose_array(self.sim.points(), orientations, stamp, self.frame_id)
+
+    def _publish_held(self) -> None:
+        self.held_pub.publish(Int32(data=int(self.sim.held_segment)))
 
     def publish_state(self) -> None:
         with self._lock:  # never between an executed action and the state it produced
@@ -84,9 +118,16 @@ class SimNode(Node):
     def on_plan(self, data: bytes) -> None:
         try:
             dims, values = decode_float64_multiarray(data)
-            plan = parse_action_plan(values, self.sim.scene.n_segments, self.max_step_m, dims)
+            plan = parse_action_plan(
+                values,
+                self.sim.scene.n_segments,
+                self.max_step_m,
+                dims,
+                max_actions=self.max_plan_actions,
+                held_segment=None if self.regrasp else self.sim.held_segment,
+            )
         except ValueError as error:
-            self.get_logger().warning(f"ignored a plan on /rope/action: {error}")
+            self.get_logger().warning(f"ignored a plan on {self.resolve_topic_name(interfaces.ACTION.name)}: {error}")
             return
         try:
             self.plans.put_nowait(plan)
@@ -95,32 +136,56 @@ class SimNode(Node):
                 f"plan queue full ({self.plans.maxsize} waiting): dropped a plan of {len(plan)} actions"
             )
 
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        with self._sim_lock:
+            self._reset_rope(self.sim.held_segment)
+            with self._lock:
+                self._publish_step(np.array([self.sim.held_segment, 0.0, 0.0]), reset=True)
+        response.success, response.message = True, f"rope reset, segment {self.sim.held_segment} held"
+        self.get_logger().info(response.message)
+        return response
+
+    def _reset_rope(self, segment: int) -> None:
+        self.sim.reset()
+        self.sim.grasp(int(segment))
+
+    def _publish_step(self, action: np.ndarray, reset: bool) -> None:
+        """Publish the executed action and the state it produced (both locks are held)."""
+        source, stamp = self._state_stamp, stamp_of(self)
+        state = self._encode_state(stamp)
+        self._state_bytes, self._state_stamp = state, stamp
+        self.executed_pub.publish(encode_executed_action(action, source, stamp, reset))
+        self.state_pub.publish(state)
+
     def _execute_plans(self) -> None:
-        while not self._stopping.is_set():
-            try:
-                plan = self.plans.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            for segment, dx, dy in plan:
-                if self._stopping.is_set():
-                    return
-                reset = False
+        try:
+            while not self._stopping.is_set():
                 try:
-                    self.sim.apply_action(int(segment), float(dx), float(dy))
-                except SimulationUnstable as error:
-                    self.get_logger().error(f"simulation unstable, rope reset: {error}")
-                    self.sim.reset()
-                    self.sim.grasp(int(segment))
-                    reset = True
-                source, stamp = self._state_stamp, stamp_of(self)
-                state = self._encode_state(stamp)
-                executed = encode_executed_action(np.array([segment, dx, dy]), source, stamp, reset)
-                with self._lock:
-                    self._state_bytes, self._state_stamp = state, stamp
-                    self.executed_pub.publish(executed)
-                    self.state_pub.publish(state)
-                self.executed += 1
-            self.get_logger().info(f"executed a plan of {len(plan)} actions ({self.executed} in all)")
+                    plan = self.plans.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                for segment, dx, dy in plan:
+                    if self._stopping.is_set():
+                        return
+                    with self._sim_lock:
+                        held = self.sim.held_segment
+                        reset = False
+                        try:
+                            self.sim.apply_action(int(segment), float(dx), float(dy))
+                        except SimulationUnstable as error:
+                            self.get_logger().error(f"simulation unstable, rope reset: {error}")
+                            self._reset_rope(int(segment))
+                            reset = True
+                        with self._lock:
+                            self._publish_step(np.array([segment, dx, dy]), reset)
+                        if self.sim.held_segment != held:
+                            self._publish_held()
+                    self.executed += 1
+                self.get_logger().info(f"executed a plan of {len(plan)} actions ({self.executed} in all)")
+        except Exception:
+            if rclpy.ok(context=self.context) and not self._stopping.is_set():
+                raise
+            # shutting down (SIGINT / SIGTERM mid-plan): the context went first; nothing to report
 
     def close(self) -> None:
         self._stopping.set()

@@ -60,7 +60,7 @@ def ros_install(tmp_path_factory) -> Path:
 class NodeProcess:
     """One node started from the install tree; ``stop`` sends a signal and waits for the exit."""
 
-    def __init__(self, install: Path, executable: str, params: dict, log_dir: Path):
+    def __init__(self, install: Path, executable: str, params: dict, log_dir: Path, ros_args: tuple[str, ...] = ()):
         site = next((install / "ropedreamer_ros" / "lib").glob("python3*/site-packages"))
         env = dict(
             os.environ, PYTHONPATH=os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]), PYTHONUNBUFFERED="1"
@@ -68,9 +68,10 @@ class NodeProcess:
         args = [str(install / "ropedreamer_ros" / "lib" / "ropedreamer_ros" / executable), "--ros-args"]
         for name, value in params.items():
             args += ["-p", f"{name}:={value}"]
-        self.log_path = log_dir / f"{executable}.log"
+        args += list(ros_args)
+        self.log_path = log_dir / f"{executable}-{len(list(log_dir.glob(executable + '-*.log')))}.log"
         self._log = open(self.log_path, "w")
-        self.process = subprocess.Popen(args, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+        self.process = subprocess.Popen(args, env=env, cwd=log_dir, stdout=self._log, stderr=subprocess.STDOUT)
 
     def log(self) -> str:
         if not self._log.closed:
@@ -100,11 +101,12 @@ class NodeProcess:
 
 @pytest.fixture
 def start_node(ros_install, tmp_path):
-    """``start_node(executable, **params)``; every node started is ended after the test."""
+    """``start_node(executable, ros_args=(...), **params)``; every node started is ended after the
+    test (``ros_args``: more ``--ros-args`` arguments, e.g. ``("-r", "__ns:=/r1")``)."""
     started: list[NodeProcess] = []
 
-    def start(executable: str, **params) -> NodeProcess:
-        node = NodeProcess(ros_install, executable, params, tmp_path)
+    def start(executable: str, ros_args: tuple[str, ...] = (), **params) -> NodeProcess:
+        node = NodeProcess(ros_install, executable, params, tmp_path, ros_args)
         started.append(node)
         return node
 

@@ -217,7 +217,7 @@ def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, 
     probe.wait_for_subscribers("/rope/action", 1)
     probe.publish_plan([3, 0.0, 0.05])
     predictor.wait_for_log("got a plan before any rope state: no forecast")
-    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, max_step_m=0.1)
+    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, max_step_m=0.1, grasp_segment=3)
     sim.wait_for_log("waiting for plans")
     probe.wait_for_subscribers("/rope/action", 2)
     predictor.wait_for_log("first rope state received")

@@ -1,0 +1,56 @@
+"""The node set's ROS interface, defined once: topic names, message types and QoS, the services.
+
+Names are relative (``rope/state``), so a node started in a namespace (``-r __ns:=/r1``) uses
+``/r1/rope/state``; in the default namespace they are the ``/rope/...`` topics of the README.
+This module has no ROS import: the nodes turn a :class:`Topic` into an rclpy QoS profile
+(``ropedreamer_ros.qos``), the bag writer into rosbag2's metadata record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Topic:
+    """One topic: relative ``name``, ROS 2 ``type_name``, KEEP_LAST ``depth``, reliable, and
+    ``latched`` (transient local: a late subscriber gets the last ``depth`` samples)."""
+
+    name: str
+    type_name: str
+    depth: int
+    latched: bool = False
+
+    def resolved(self, namespace: str = "/") -> str:
+        """The absolute name in ``namespace``: ``/rope/state``, ``/r1/rope/state``."""
+        return f"{namespace.rstrip('/')}/{self.name}"
+
+
+STATE = Topic("rope/state", "geometry_msgs/msg/PoseArray", depth=100)
+"""The rope (one pose per point), after every executed action and at ``state_rate_hz``. Depth
+100: a short rope executes an action every few milliseconds, and a reliable KEEP_LAST writer
+overwrites samples a slow reader has not taken; 100 covers a 50-action plan with the
+republished states in between."""
+EXECUTED_ACTION = Topic("rope/executed_action", "std_msgs/msg/Float64MultiArray", depth=100)
+"""``[segment, dx, dy]`` of every executed action, just before the state it produced (its layout
+label names both states' stamps, see :func:`messages.codec.encode_executed_action`)."""
+ACTION = Topic("rope/action", "std_msgs/msg/Float64MultiArray", depth=10)
+"""Action plans: rows ``[segment, dx_m, dy_m]``."""
+FORECAST = Topic("rope/forecast", "trajectory_msgs/msg/MultiDOFJointTrajectory", depth=10)
+"""One forecast per plan: a point per planned step, a transform per rope point."""
+FORECAST_MARKERS = Topic("rope/forecast/markers", "visualization_msgs/msg/MarkerArray", depth=10)
+"""RViz line strips of each forecast (built only while someone subscribes)."""
+HELD_SEGMENT = Topic("rope/held_segment", "std_msgs/msg/Int32", depth=1, latched=True)
+"""The segment the gripper holds, latched: published at start and whenever it changes."""
+
+TOPICS: tuple[Topic, ...] = (STATE, ACTION, EXECUTED_ACTION, FORECAST, FORECAST_MARKERS, HELD_SEGMENT)
+"""Everything the node set publishes (and the recorder records)."""
+
+RESET_SERVICE = "rope/reset"
+"""std_srvs/srv/Trigger on the sim: a straight rope, the held segment grasped again; the
+predictor's history sees it as a reset (the executed action is marked ``reset``)."""
+
+
+def topic_types(namespace: str = "/") -> dict[str, str]:
+    """Absolute topic name in ``namespace`` -> type name, for every topic of :data:`TOPICS`."""
+    return {topic.resolved(namespace): topic.type_name for topic in TOPICS}

@@ -1,0 +1,228 @@
+"""What a ROS user relies on, over real processes: checked parameters, namespaces, the held
+segment, plan limits, the reset service, staleness, clean shutdown mid-plan, DELETEALL markers."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import pytest
+from test_nodes import SEGMENTS, Probe, checkpoint  # noqa: F401 - the fixture is used by name
+
+from ropedreamer_core.messages.codec import encode_pose_array
+
+
+def _latched():
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+
+    return QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _exit_line(node) -> str:
+    assert node.process.wait(timeout=30) == 1
+    log = node.log()
+    assert "Traceback" not in log
+    return log
+
+
+@pytest.mark.parametrize(
+    ("executable", "params", "message"),
+    [
+        ("sim", {"state_rate_hz": 0.0}, "bad parameter: state_rate_hz must be at least 0.01, got 0.0"),
+        ("sim", {"queue_depth": 0}, "queue_depth must be at least 1, got 0"),
+        ("sim", {"max_step_m": "far"}, "max_step_m must be float, got 'far'"),
+        ("sim", {"segments": 2.5}, "bad parameter: segments must be int, got 2.5"),
+        ("sim", {"use_sim_time": "true"}, "use_sim_time is not supported"),
+        ("predictor", {"horizon": 0}, "horizon must be at least 1, got 0"),
+        ("predictor", {"warmup": 0}, "warmup must be at least 1, got 0"),
+        ("predictor", {"threads": 0}, "threads must be at least 1, got 0"),
+    ],
+)
+def test_a_bad_parameter_stops_the_node_with_one_line(start_node, checkpoint, executable, params, message):  # noqa: F811
+    extra = {"checkpoint": str(checkpoint)} if executable == "predictor" else {"segments": SEGMENTS}
+    node = start_node(executable, **{**extra, **params})
+    assert message in _exit_line(node)
+
+
+def test_parameters_are_described_changed_at_runtime_or_refused(start_node, checkpoint, ros_context):  # noqa: F811
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+    from rclpy.parameter import Parameter
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5, grasp_segment=3, state_rate=9)  # 5: an int
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    sim.wait_for_log("waiting for plans")
+    assert "unknown parameter 'state_rate' ignored (did you mean state_rate_hz?)" in sim.log()
+    predictor.wait_for_log("first rope state received")
+    probe = Probe(ros_context)
+
+    def call(service_type, name, request):
+        client = probe.node.create_client(service_type, name)
+        assert client.wait_for_service(timeout_sec=15)
+        future = client.call_async(request)
+        probe.spin_until(future.done, what=name)
+        return future.result()
+
+    described = call(
+        DescribeParameters, "/rope_predictor/describe_parameters", DescribeParameters.Request(names=["horizon"])
+    )
+    assert "forecast steps per plan" in described.descriptors[0].description
+    assert described.descriptors[0].integer_range[0].from_value == 1
+
+    def set_parameter(name, value):
+        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        return call(SetParameters, "/rope_predictor/set_parameters", request).results[0]
+
+    refused = set_parameter("horizon", 0)
+    assert not refused.successful and "horizon out of range" in refused.reason
+    fixed = set_parameter("warmup", 3)
+    assert not fixed.successful and "warmup is fixed at start-up" in fixed.reason
+    assert set_parameter("horizon", 2).successful
+    markers = []
+    probe.node.create_subscription(MarkerArray, "/rope/forecast/markers", markers.append, 10)
+    probe.wait_for_subscribers("/rope/action", 2)
+    probe.spin_until(lambda: probe.node.count_publishers("/rope/forecast/markers") >= 1, what="the markers")
+    for length in (5, 1):
+        probe.publish_plan([3, 0.0, 0.02] * length)
+        probe.spin_until(lambda: len(markers) >= (2 if length == 1 else 1), what="markers")
+    assert [f.positions.shape for _, f in probe.forecasts] == [(2, SEGMENTS, 3), (1, SEGMENTS, 3)]  # new horizon
+    # each forecast's markers clear the previous ones first: no stale strips after a shorter one
+    assert [[m.action for m in array.markers] for array in markers] == [
+        [Marker.DELETEALL, Marker.ADD, Marker.ADD],
+        [Marker.DELETEALL, Marker.ADD],
+    ]
+    assert sim.stop() == 0 and predictor.stop() == 0
+
+
+def test_relative_names_follow_the_namespace(start_node, checkpoint, ros_context):  # noqa: F811
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    sim = start_node("sim", ros_args=("-r", "__ns:=/r1"), segments=SEGMENTS, grasp_segment=3, state_rate_hz=5.0)
+    predictor = start_node("predictor", ros_args=("-r", "__ns:=/r1"), checkpoint=str(checkpoint))
+    predictor.wait_for_log("first rope state received")
+    assert "waiting for plans on /r1/rope/action" in sim.log()
+    probe = Probe(ros_context)  # listens on /rope/...: must hear nothing
+    node = probe.node
+    forecasts = []
+    node.create_subscription(MultiDOFJointTrajectory, "/r1/rope/forecast", forecasts.append, 10)
+    plans = node.create_publisher(Float64MultiArray, "/r1/rope/action", 10)
+    probe.spin_until(lambda: node.count_subscribers("/r1/rope/action") >= 2, what="the namespaced nodes")
+    plans.publish(Float64MultiArray(data=[3.0, 0.0, 0.02]))
+    probe.spin_until(lambda: forecasts, what="a forecast on /r1/rope/forecast")
+    assert not probe.states and not probe.forecasts
+    assert sim.stop() == 0 and predictor.stop() == 0
+
+
+def test_the_held_segment_is_latched_and_plans_on_other_segments_are_refused(
+    start_node,
+    checkpoint,  # noqa: F811
+    ros_context,
+):
+    from std_msgs.msg import Int32
+
+    sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, state_rate_hz=5.0)
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    predictor.wait_for_log("the sim holds segment 3")
+    probe = Probe(ros_context)  # joins late: the latched value must still arrive
+    held = []
+    probe.node.create_subscription(Int32, "/rope/held_segment", lambda m: held.append(m.data), _latched())
+    probe.spin_until(lambda: held, what="the latched held segment")
+    assert held == [3]
+    probe.wait_for_subscribers("/rope/action", 2)
+    probe.publish_plan([5, 0.0, 0.02])
+    message = "action 0 moves segment 5, but the gripper holds segment 3"
+    sim.wait_for_log(message)
+    predictor.wait_for_log(message)
+    long_plan = [3, 0.0, 0.001] * 1001
+    probe.publish_plan(long_plan)
+    sim.wait_for_log("a plan of 1001 actions is longer than the limit of 1000")
+    predictor.wait_for_log("a plan of 1001 actions is longer than the limit of 1000")
+    quiet_until = time.monotonic() + 1.0
+    probe.spin_until(lambda: time.monotonic() > quiet_until, what="1 s in which nothing may run")
+    assert not probe.executed and not probe.forecasts
+    assert sim.stop() == 0 and predictor.stop() == 0
+
+
+def test_regrasp_is_explicit_and_published(start_node, ros_context):
+    from std_msgs.msg import Int32
+
+    sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, regrasp="true")
+    sim.wait_for_log("waiting for plans")
+    probe = Probe(ros_context)
+    held = []
+    probe.node.create_subscription(Int32, "/rope/held_segment", lambda m: held.append(m.data), _latched())
+    probe.spin_until(lambda: held, what="the latched held segment")
+    probe.wait_for_subscribers("/rope/action", 1)
+    probe.publish_plan([6, 0.0, 0.02])
+    probe.spin_until(lambda: held[-1:] == [6], what="held segment 6")
+    assert held == [3, 6] and probe.executed == [[6.0, 0.0, 0.02]]
+    assert sim.stop() == 0
+
+
+def test_reset_service_publishes_a_reset_step_the_predictor_sees(start_node, checkpoint, ros_context):  # noqa: F811
+    from std_srvs.srv import Trigger
+
+    sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, state_rate_hz=5.0)
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    predictor.wait_for_log("first rope state received")
+    probe = Probe(ros_context)
+    labels = []
+    probe.node.create_subscription(
+        probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
+    )
+    probe.wait_for_subscribers("/rope/action", 2)
+    probe.publish_plan([3, 0.0, 0.03] * 3)
+    probe.spin_until(lambda: len(labels) >= 3, what="the plan executed")
+    client = probe.node.create_client(Trigger, "/rope/reset")
+    assert client.wait_for_service(timeout_sec=15)
+    future = client.call_async(Trigger.Request())
+    probe.spin_until(future.done, what="the reset")
+    assert future.result().success and "segment 3 held" in future.result().message
+    probe.spin_until(lambda: len(labels) >= 4, what="the reset step")
+    assert labels[-1].startswith("reset from")
+    predictor.wait_for_log("history restarted")
+    state = probe.states[-1].positions
+    assert np.allclose(state[:, 1], 0.0, atol=1e-3)  # straight along x again
+    assert sim.stop() == 0 and predictor.stop() == 0
+
+
+def test_a_stale_state_gets_a_warning(start_node, checkpoint, ros_context):  # noqa: F811
+    predictor = start_node("predictor", checkpoint=str(checkpoint), stale_after_s=0.5)
+    predictor.wait_for_log("ready for ropes")
+    probe = Probe(ros_context)
+    probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the predictor's
+    rope = np.column_stack([0.01 * np.arange(SEGMENTS), np.zeros(SEGMENTS), np.full(SEGMENTS, 0.05)])
+    deadline = time.monotonic() + 30
+    while "first rope state received" not in predictor.log():  # until the two have matched
+        assert time.monotonic() < deadline, predictor.log()
+        probe.fake_states.publish(encode_pose_array(rope))
+        probe.spin_until(lambda: True)
+        time.sleep(0.2)
+    time.sleep(1.0)  # no sim: nothing new arrives
+    probe.publish_plan([3, 0.0, 0.02])
+    predictor.wait_for_log("is the sim still running?")
+    probe.spin_until(lambda: probe.forecasts, what="the forecast, still made")
+    assert predictor.stop() == 0
+
+
+def test_sigint_mid_plan_ends_the_sim_cleanly(start_node, ros_context):
+    sim = start_node("sim", segments=SEGMENTS, grasp_segment=3)
+    sim.wait_for_log("waiting for plans")
+    probe = Probe(ros_context)
+    probe.wait_for_subscribers("/rope/action", 1)
+    probe.publish_plan([3, 0.0, 0.02] * 400)
+    probe.spin_until(lambda: len(probe.executed) >= 3, what="the plan under way")
+    assert sim.stop(signal.SIGINT) == 0
+    assert "Traceback" not in sim.log() and "Error" not in sim.log()
+
+
+def test_the_shipped_parameter_file_names_only_declared_parameters(start_node, ros_install):
+    params = ros_install / "ropedreamer_ros" / "share" / "ropedreamer_ros" / "config" / "ropedreamer.yaml"
+    sim = start_node("sim", ros_args=("--params-file", str(params)))
+    recorder = start_node("recorder", ros_args=("--params-file", str(params)))
+    sim.wait_for_log("waiting for plans")
+    recorder.wait_for_log("recording")
+    assert "unknown parameter" not in sim.log() + recorder.log()
+    assert sim.stop() == 0 and recorder.stop() == 0
