@@ -27,3 +27,4 @@ rope_predictor:
 rope_recorder:
   ros__parameters:
     output_dir: ""          # bag directory to create; default rope_<date>_<time>
+    flush_period_s: 1.0     # bag made durable this often [s]: what a kill -9 can lose

@@ -3,8 +3,10 @@
 Subscribes every topic of :data:`ropedreamer_core.interfaces.TOPICS` under the node's namespace
 (``/rope/...`` by default; ``-r __ns:=/r1`` records ``/r1/rope/...``) and stores the messages
 as received (serialized), under their resolved names. Parameter ``output_dir``: the bag
-directory to create (default ``rope_<date>_<time>`` in the working directory). On SIGINT /
-SIGTERM the bag is closed and readable with every message received.
+directory to create (default ``rope_<date>_<time>`` in the working directory). Every
+``flush_period_s`` the bag is flushed (:meth:`BagWriter.flush`): killed with ``kill -9`` it
+opens, with rosbags' AnyReader and the ``mcap`` library, holding everything received up to its
+last flush. On SIGINT / SIGTERM the bag is closed and readable with every message received.
 """
 
 from __future__ import annotations
@@ -21,7 +23,10 @@ from ropedreamer_ros.runner import StartupError, run
 from ropedreamer_ros.topics import qos_of
 
 QOS_DEPTH = 1000
-PARAMS = [Param("output_dir", "", "bag directory to create; empty: rope_<date>_<time>")]
+PARAMS = [
+    Param("output_dir", "", "bag directory to create; empty: rope_<date>_<time>"),
+    Param("flush_period_s", 1.0, "the bag is made durable this often [s] (what a kill -9 can lose)", low=0.01),
+]
 
 
 def message_class(type_name: str):
@@ -33,7 +38,8 @@ def message_class(type_name: str):
 class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_recorder")
-        output = declare(self, PARAMS)["output_dir"] or time.strftime("rope_%Y%m%d_%H%M%S")
+        p = declare(self, PARAMS)
+        output = p["output_dir"] or time.strftime("rope_%Y%m%d_%H%M%S")
         names = {topic: self.resolve_topic_name(topic.name) for topic in interfaces.TOPICS}
         try:
             self.bag = BagWriter(
@@ -49,6 +55,7 @@ class RecorderNode(Node):
             self.create_subscription(
                 message_class(topic.type_name), topic.name, self._writer_for(names[topic]), qos, raw=True
             )
+        self.create_timer(p["flush_period_s"], self.bag.flush)
         self.get_logger().info(f"recording {', '.join(names.values())} into {output}")
 
     def _writer_for(self, topic: str):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from test_nodes import SEGMENTS, Probe, checkpoint  # noqa: F401 - the fixture is used by name
 
-from ropedreamer_core.messages.codec import encode_pose_array
+from ropedreamer_core.messages.codec import Stamp, encode_pose_array
 
 
 def _latched():
@@ -226,3 +226,35 @@ def test_the_shipped_parameter_file_names_only_declared_parameters(start_node, r
     recorder.wait_for_log("recording")
     assert "unknown parameter" not in sim.log() + recorder.log()
     assert sim.stop() == 0 and recorder.stop() == 0
+
+
+def test_a_bag_killed_with_sigkill_opens_with_what_arrived_until_a_second_before(start_node, ros_context, tmp_path):
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    from ropedreamer_core.bags.reader import read_rope_bag
+
+    bag = tmp_path / "bag"
+    recorder = start_node("recorder", output_dir=str(bag), flush_period_s=0.5)
+    recorder.wait_for_log("recording")
+    probe = Probe(ros_context)
+    probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the recorder's
+    rope = np.column_stack([0.01 * np.arange(SEGMENTS), np.zeros(SEGMENTS), np.full(SEGMENTS, 0.05)])
+    sent = 0
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:  # 3 s at ~50 Hz, message i stamped i s
+        probe.fake_states.publish(encode_pose_array(rope, stamp=Stamp(sent, 0)))
+        sent += 1
+        probe.spin_until(lambda: True)
+        time.sleep(0.02)
+    time.sleep(1.2)  # more than two flush periods with nothing new
+    recorder.process.send_signal(signal.SIGKILL)
+    recorder.process.wait(timeout=10)
+    with AnyReader([bag]) as reader:
+        stored = sum(1 for c, _, _ in reader.messages() if c.topic == "/rope/state")
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) == stored
+    stamps = [stamp.sec for _, stamp, _ in read_rope_bag(bag).states]
+    assert len(stamps) == stored > sent // 2
+    # the first few may precede discovery; after that nothing is missing, up to the last one sent
+    assert stamps == list(range(stamps[0], sent))
