@@ -74,8 +74,11 @@ class Param:
 
 
 def declare(node: Node, params: list[Param], apply: Callable[[str, object], None] | None = None) -> dict[str, object]:
-    """Declare ``params`` on ``node`` and return their checked start-up values; ``StartupError``
-    (one line) on a bad one. Runtime changes are checked, then passed to ``apply(name, value)``."""
+    """Declare ``params`` on ``node`` and return their checked start-up values.
+
+    A bad start-up value raises ``StartupError`` (one line). Runtime changes are checked, then
+    passed to ``apply(name, value)``.
+    """
     by_name = {p.name: p for p in params}
     values = {}
     for param in params:

@@ -117,7 +117,7 @@ class PredictorNode(Node):
         self.held_segment = int(message.data)
 
     def _log_pairing(self, notes: list[str]) -> None:
-        """What the history could not pair, or where it restarted (a sim reset, a lost message)."""
+        """Log what the history could not pair, or where it restarted (a sim reset, a lost message)."""
         for note in notes:
             self.get_logger().warning(note)
 
@@ -151,7 +151,7 @@ class PredictorNode(Node):
         self.get_logger().debug(f"forecast of {len(plan)} steps published {latency_ms:.1f} ms after the plan arrived")
 
     def _current_belief(self):
-        """The belief of the current window, filtered once per change of the window."""
+        """Return the belief of the current window, filtered once per change of the window."""
         if self._belief is None or self._belief[0] != self.history.revision:
             window = self.history.window()
             self._belief = (self.history.revision, self.forecaster.observe(window.states[None], window.actions[None]))
@@ -159,8 +159,11 @@ class PredictorNode(Node):
 
 
 def forecast_markers(points: np.ndarray, frame_id: str, stamp) -> MarkerArray:
-    """A DELETEALL, then one LINE_STRIP per forecast step ``points (H, L, 3)`` [m], red fading
-    to blue (so a shorter forecast leaves none of the previous one's strips)."""
+    """Build a DELETEALL, then one LINE_STRIP per forecast step ``points (H, L, 3)`` [m].
+
+    The strips fade from red to blue; the DELETEALL first means a shorter forecast leaves none of
+    the previous one's strips.
+    """
     clear = Marker()
     clear.header.frame_id = frame_id
     clear.ns, clear.action = "rope_forecast", Marker.DELETEALL

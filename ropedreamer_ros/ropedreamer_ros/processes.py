@@ -10,8 +10,10 @@ from pathlib import Path
 
 
 def start_installed_node(executable: str, params: dict, log: Path) -> subprocess.Popen:
-    """Run ``lib/ropedreamer_ros/<executable>`` (beside the running script) with ``params`` as
-    ``-p name:=value`` ROS arguments, stdout and stderr into ``log``."""
+    """Run ``lib/ropedreamer_ros/<executable>`` (beside the running script).
+
+    ``params`` become ``-p name:=value`` ROS arguments; stdout and stderr go into ``log``.
+    """
     path = Path(sys.argv[0]).resolve().parent / executable
     args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
     return subprocess.Popen(

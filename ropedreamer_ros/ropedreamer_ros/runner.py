@@ -43,7 +43,7 @@ def run(make_node: Callable[[], Node], name: str) -> int:
 
 
 def stamp_of(node: Node):
-    """The node clock's current time as a :class:`ropedreamer_core.messages.codec.Stamp`."""
+    """Return the node clock's current time as a :class:`ropedreamer_core.messages.codec.Stamp`."""
     from ropedreamer_core.messages.codec import Stamp
 
     sec, nanosec = node.get_clock().now().seconds_nanoseconds()

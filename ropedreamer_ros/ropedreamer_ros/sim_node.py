@@ -97,7 +97,7 @@ class SimNode(Node):
         )
 
     def _apply(self, name: str, value: object) -> None:
-        """An accepted runtime parameter change takes effect here."""
+        """Make an accepted runtime parameter change take effect."""
         if name == "state_rate_hz":
             self._timer.timer_period_ns = int(1e9 / value)
             self._timer.reset()
