@@ -13,6 +13,7 @@ from geometry_msgs.msg import Pose, PoseArray, Transform
 from rclpy import serialization
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from ropedreamer_core.messages.cdr import CdrWriter
 from ropedreamer_core.messages.codec import (
@@ -28,6 +29,7 @@ from ropedreamer_core.messages.codec import (
     joint_names,
     write_action_plan,
     write_forecast,
+    write_forecast_markers,
     write_pose_array,
 )
 
@@ -139,6 +141,30 @@ def test_forecast_bytes_equal_rclpy(horizon, n_points, frame_id):
     assert back.joint_names == msg.joint_names and back.stamp == Stamp(7, 999_999_999)
     assert np.array_equal(back.positions, positions) and np.array_equal(back.orientations, orientations)
     assert np.array_equal(back.times_s, np.arange(1, horizon + 1))
+
+
+@pytest.mark.parametrize(("horizon", "n_points"), [(1, 3), (50, 70)])
+def test_forecast_markers_bytes_equal_rclpy(horizon, n_points):
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+
+    positions = RNG.normal(size=(horizon, n_points, 3))
+    markers = []
+    for k in range(-1, horizon):  # the DELETEALL, then one strip per step
+        m = Marker()
+        m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = 3, 4, "world"
+        m.ns, m.id, m.type = "rope_forecast", max(k, 0), Marker.LINE_STRIP
+        m.pose.orientation.w = 1.0
+        if k < 0:
+            m.action = Marker.DELETEALL
+        else:
+            fade = k / max(1, horizon - 1)
+            m.action, m.scale.x = Marker.ADD, 0.004
+            rgba = np.float32([1.0 - fade, 0.2, fade, 0.8]).tolist()  # as a float32 field holds them
+            m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+            m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in positions[k]]
+        markers.append(m)
+    assert_same_message(write_forecast_markers(CdrWriter(), positions, Stamp(3, 4)), MarkerArray(markers=markers))
 
 
 def test_decoders_refuse_truncated_and_foreign_bytes():

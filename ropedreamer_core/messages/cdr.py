@@ -43,6 +43,17 @@ class CdrWriter:
         self._align(4)
         self._raw(struct.pack("<i", value))
 
+    def uint8(self, value: int) -> None:
+        """One byte (also a bool); no alignment."""
+        self._raw(struct.pack("<B", value))
+
+    def float32_block(self, values: np.ndarray) -> None:
+        """Consecutive float32 fields (e.g. a ColorRGBA); an empty block writes nothing."""
+        data = np.ascontiguousarray(values, dtype="<f4").tobytes()
+        if data:
+            self._align(4)
+            self._raw(data)
+
     def string(self, value: str) -> None:
         data = value.encode()
         self.uint32(len(data) + 1)

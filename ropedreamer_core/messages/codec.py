@@ -259,3 +259,75 @@ def decode_forecast(data: bytes) -> ForecastData:
         raise ValueError("forecast points hold different numbers of transforms")
     stacked = np.stack(poses) if poses else np.zeros((0, len(names), 7))
     return ForecastData(stamp, frame_id, names, stacked[..., :3], stacked[..., 3:], np.array(times))
+
+
+# ------------------------------------------------------------------ MarkerArray (line strips)
+MARKER_LINE_STRIP, MARKER_ADD, MARKER_DELETEALL = 4, 0, 3
+"""visualization_msgs/Marker ``type`` and ``action`` values used here."""
+
+
+def _write_marker(
+    w: CdrWriter,
+    stamp: Stamp,
+    frame_id: str,
+    ns: str,
+    marker_id: int,
+    action: int,
+    points: np.ndarray,
+    color: tuple[float, float, float, float],
+    width_m: float,
+) -> None:
+    """One visualization_msgs/Marker (Jazzy layout): a LINE_STRIP through ``points (n, 3)``."""
+    _write_header(w, stamp, frame_id)
+    w.string(ns)
+    w.int32(marker_id)
+    w.int32(MARKER_LINE_STRIP)
+    w.int32(action)
+    w.float64_block([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])  # pose: identity
+    w.float64_block([width_m, 0.0, 0.0])  # scale
+    w.float32_block(color)
+    w.int32(0)  # lifetime: forever
+    w.uint32(0)
+    w.uint8(0)  # frame_locked
+    w.uint32(len(points))
+    w.float64_block(points)
+    w.uint32(0)  # colors
+    w.string("")  # texture_resource
+    _write_header(w, Stamp(), "")  # texture: sensor_msgs/CompressedImage
+    w.string("")  # texture.format
+    w.uint32(0)  # texture.data
+    w.uint32(0)  # uv_coordinates
+    w.string("")  # text
+    w.string("")  # mesh_resource
+    w.string("")  # mesh_file.filename
+    w.uint32(0)  # mesh_file.data
+    w.uint8(0)  # mesh_use_embedded_materials
+
+
+def write_forecast_markers(
+    w: CdrWriter,
+    positions: np.ndarray,
+    stamp: Stamp = Stamp(),
+    frame_id: str = "world",
+    ns: str = "rope_forecast",
+) -> CdrWriter:
+    """Forecast ``positions (H, L, 3)`` [m] -> a visualization_msgs/MarkerArray into ``w``: a
+    DELETEALL (so a shorter forecast leaves none of the previous one's strips), then one
+    LINE_STRIP per step (id k), 4 mm wide, red fading to blue."""
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[-1] != 3:
+        raise ValueError(f"a forecast is (H, L, 3) positions, got {positions.shape}")
+    horizon = len(positions)
+    w.uint32(horizon + 1)
+    _write_marker(w, stamp, frame_id, ns, 0, MARKER_DELETEALL, np.zeros((0, 3)), (0.0, 0.0, 0.0, 0.0), 0.0)
+    for k, rope in enumerate(positions):
+        fade = k / max(1, horizon - 1)
+        _write_marker(w, stamp, frame_id, ns, k, MARKER_ADD, rope, (1.0 - fade, 0.2, fade, 0.8), 0.004)
+    return w
+
+
+def encode_forecast_markers(
+    positions: np.ndarray, stamp: Stamp = Stamp(), frame_id: str = "world", ns: str = "rope_forecast"
+) -> bytes:
+    """MarkerArray CDR bytes of a forecast (see :func:`write_forecast_markers`)."""
+    return write_forecast_markers(CdrWriter(), positions, stamp, frame_id, ns).bytes()

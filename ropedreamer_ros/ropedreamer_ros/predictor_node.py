@@ -7,7 +7,8 @@ the last ``warmup`` steps, as in the paper's protocol), ``rope/held_segment`` (l
 (trajectory_msgs/MultiDOFJointTrajectory: one point per planned action up to ``horizon``, one
 transform per rope point, stamped with the stamp of the state the forecast starts from), written
 as CDR bytes straight from the arrays, and, only while someone subscribes, RViz line strips on
-``rope/forecast/markers`` (a DELETEALL first, so a shorter forecast leaves no old strips).
+``rope/forecast/markers`` (a DELETEALL first, so a shorter forecast leaves no old strips; CDR
+bytes written straight from the arrays as well: ``tools/bench_markers.py``).
 
 A plan that moves another segment than the held one is refused with a warning (the models were
 trained on held-segment actions only). When the newest state is older than ``stale_after_s`` a
@@ -21,11 +22,11 @@ import time
 
 import numpy as np
 import torch
-from geometry_msgs.msg import Point, PoseArray
+from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
-from std_msgs.msg import ColorRGBA, Float64MultiArray, Int32
+from std_msgs.msg import Float64MultiArray, Int32
 from trajectory_msgs.msg import MultiDOFJointTrajectory
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from ropedreamer_core import interfaces
 from ropedreamer_core.history import ObservationHistory
@@ -34,6 +35,7 @@ from ropedreamer_core.messages.codec import (
     decode_float64_multiarray,
     decode_pose_array,
     encode_forecast,
+    encode_forecast_markers,
 )
 from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
 from ropedreamer_core.plans import check_rope_state, parse_action_plan
@@ -147,7 +149,7 @@ class PredictorNode(Node):
         self.forecast_pub.publish(encode_forecast(points, orientations, window.stamp, self.frame_id))
         latency_ms = 1e3 * (time.perf_counter() - start)
         if self.marker_pub.get_subscription_count() > 0:
-            self.marker_pub.publish(forecast_markers(points, self.frame_id, window.stamp))
+            self.marker_pub.publish(encode_forecast_markers(points, window.stamp, self.frame_id))
         self.get_logger().debug(f"forecast of {len(plan)} steps published {latency_ms:.1f} ms after the plan arrived")
 
     def _current_belief(self):
@@ -156,32 +158,6 @@ class PredictorNode(Node):
             window = self.history.window()
             self._belief = (self.history.revision, self.forecaster.observe(window.states[None], window.actions[None]))
         return self._belief[1]
-
-
-def forecast_markers(points: np.ndarray, frame_id: str, stamp) -> MarkerArray:
-    """Build a DELETEALL, then one LINE_STRIP per forecast step ``points (H, L, 3)`` [m].
-
-    The strips fade from red to blue; the DELETEALL first means a shorter forecast leaves none of
-    the previous one's strips.
-    """
-    clear = Marker()
-    clear.header.frame_id = frame_id
-    clear.ns, clear.action = "rope_forecast", Marker.DELETEALL
-    markers = MarkerArray(markers=[clear])
-    horizon = len(points)
-    for k, rope in enumerate(points):
-        marker = Marker()
-        marker.header.frame_id = frame_id
-        marker.header.stamp.sec, marker.header.stamp.nanosec = stamp.sec, stamp.nanosec
-        marker.ns, marker.id = "rope_forecast", k
-        marker.type, marker.action = Marker.LINE_STRIP, Marker.ADD
-        marker.pose.orientation.w = 1.0
-        marker.scale.x = 0.004
-        fade = k / max(1, horizon - 1)
-        marker.color = ColorRGBA(r=1.0 - fade, g=0.2, b=fade, a=0.8)
-        marker.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in rope]
-        markers.markers.append(marker)
-    return markers
 
 
 def main() -> None:
