@@ -38,12 +38,23 @@ ACTION = Topic("rope/action", "std_msgs/msg/Float64MultiArray", depth=10)
 """Action plans: rows ``[segment, dx_m, dy_m]``."""
 FORECAST = Topic("rope/forecast", "trajectory_msgs/msg/MultiDOFJointTrajectory", depth=10)
 """One forecast per plan: a point per planned step, a transform per rope point."""
+FORECAST_PLAN = Topic("rope/forecast/plan", "std_msgs/msg/Float64MultiArray", depth=10)
+"""The plan each forecast answers, just before it: its rows as forecast (up to ``horizon``),
+labelled ``plan <id> from <sec>.<nanosec>`` (:func:`messages.codec.encode_plan_record`)."""
 FORECAST_MARKERS = Topic("rope/forecast/markers", "visualization_msgs/msg/MarkerArray", depth=10)
 """RViz line strips of each forecast (built only while someone subscribes)."""
 HELD_SEGMENT = Topic("rope/held_segment", "std_msgs/msg/Int32", depth=1, latched=True)
 """The segment the gripper holds, latched: published at start and whenever it changes."""
 
-TOPICS: tuple[Topic, ...] = (STATE, ACTION, EXECUTED_ACTION, FORECAST, FORECAST_MARKERS, HELD_SEGMENT)
+TOPICS: tuple[Topic, ...] = (
+    STATE,
+    ACTION,
+    EXECUTED_ACTION,
+    FORECAST,
+    FORECAST_PLAN,
+    FORECAST_MARKERS,
+    HELD_SEGMENT,
+)
 """Everything the node set publishes (and the recorder records)."""
 
 RESET_SERVICE = "rope/reset"

@@ -6,7 +6,23 @@ on serving.
 
 from __future__ import annotations
 
+import hashlib
+import re
+
 import numpy as np
+
+_NAMED_PLAN = re.compile(r"plan ([A-Za-z0-9_.:-]{1,64})")
+
+
+def plan_id(dims: list | None, plan: np.ndarray) -> str:
+    """The identity of a plan: the name a planner gave it (first layout label ``plan <id>``), else
+    ``h`` + 12 hex digits of a hash of its rows, so the sim and the predictor, which receive the
+    same bytes, agree without being told. Identical unnamed plans share an id; the state each
+    started from tells them apart."""
+    match = _NAMED_PLAN.fullmatch(dims[0][0]) if dims else None
+    if match:
+        return match.group(1)
+    return "h" + hashlib.sha1(np.ascontiguousarray(plan, dtype="<f8").tobytes()).hexdigest()[:12]
 
 
 def parse_action_plan(

@@ -20,6 +20,7 @@ from ropedreamer_core.messages.codec import (
     encode_action_plan,
     encode_executed_action,
     encode_forecast,
+    encode_plan_record,
     encode_pose_array,
 )
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator
@@ -50,13 +51,15 @@ def write_recording(
     forecast_from=None,
     forecast=None,
     repeats=2,
+    extra=(),
 ):
     """What the recorder writes when the sim executes an action every ``spacing_ms``: executed
     action k, then ``state_lag_ms`` later (earlier when negative: the other subscription was
     served first) state k+1, stamped ``100 + k + 1`` s and republished ``repeats`` times before
     the next. ``named``: the actions name their states (this version's sim), else they carry
     only ``[segment, dx, dy]`` (bags recorded before). Actions in ``lose_action`` and states
-    (every copy) in ``lose_state`` are missing; action ``reset_at`` is marked as a sim reset."""
+    (every copy) in ``lose_state`` are missing; action ``reset_at`` is marked as a sim reset.
+    ``extra``: more ``(time_ns, topic, bytes)`` messages."""
     spacing, lag = int(spacing_ms * MS), int(state_lag_ms * MS)
     t0 = 1000 * MS
     messages = [
@@ -77,7 +80,7 @@ def write_recording(
             state = encode_pose_array(states[k + 1], stamp=Stamp(101 + k, 0))
             messages += [(t + lag + i * spacing // (repeats + 1), "/rope/state", state) for i in range(repeats + 1)]
     with BagWriter(path) as bag:
-        for time_ns, topic, data in sorted(messages, key=lambda m: m[0]):
+        for time_ns, topic, data in sorted([*messages, *extra], key=lambda m: m[0]):
             bag.write(topic, data, time_ns)
 
 
@@ -225,6 +228,33 @@ def test_score_bag_stops_a_forecast_at_a_sim_reset(trajectory, tmp_path):
     )  # states 21..24, then the reset rope
     assert np.allclose(result["rmse_mm_mean"][:4], 2.0, atol=1e-3)
     assert any("only 4 of its 10 steps" in note for note in result["notes"])
+
+
+def test_score_bag_scores_each_forecast_over_the_steps_its_own_plan_ran(trajectory, tmp_path):
+    states, actions = trajectory.states.astype(np.float64), trajectory.actions.astype(np.float64)
+    other = actions.copy()
+    other[:, 1:] *= -1.0  # the opposite moves: a plan that did not run
+    preempted = np.concatenate([actions[5:7], other[7:10]])  # its first 2 rows ran, then others did
+    cases = {  # start step -> (plan rows, forecast steps)
+        20: (actions[20:30], 10),
+        5: (preempted, 5),
+        10: (other[10:15], 5),
+    }
+    extra = []
+    for k, (rows, steps) in cases.items():
+        t = 1000 * MS + k * 100 * MS
+        extra.append((t - 3 * MS, "/rope/forecast/plan", encode_plan_record(rows, f"p{k}", Stamp(100 + k, 0))))
+        forecast = states[k + 1 : k + 1 + steps] + [0.002, 0.0, 0.0]
+        extra.append((t - 2 * MS, "/rope/forecast", encode_forecast(forecast, stamp=Stamp(100 + k, 0))))
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, extra=extra)
+    result = score_bag(tmp_path / "bag", tmp_path / "score")
+    assert result["forecasts"] == 3 and result["scored"] == 2
+    assert result["not_scored_plan_did_not_run"] == 1 and result["scored_preempted"] == 1
+    assert result["scored_unverified"] == 0
+    assert result["scored_per_step"] == [2, 2] + [1] * 8  # p20 over 10 steps, p5 over the 2 that ran
+    assert np.allclose(result["rmse_mm_mean"], 2.0, atol=1e-3)
+    notes = "\n".join(result["notes"])
+    assert "plan p10 did not run from its start state" in notes and "plan p5 ran 2 of its 5 steps" in notes
 
 
 def test_bad_bags_give_one_line_or_read_as_far_as_they_go(trajectory, tmp_path, capsys):

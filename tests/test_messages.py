@@ -175,3 +175,17 @@ def test_decoders_refuse_truncated_and_foreign_bytes():
         decode_pose_array(b"\x01\x00" + data[2:])
     with pytest.raises(ValueError, match=r"orientations must be \(6, 4\)"):
         encode_pose_array(np.zeros((6, 3)), np.zeros((5, 4)))
+
+
+def test_plan_records_and_plan_steps_of_executed_actions_read_back():
+    from ropedreamer_core.messages.codec import decode_plan_record, encode_plan_record
+
+    plan = RNG.normal(size=(4, 3))
+    identity, start, rows = decode_plan_record(encode_plan_record(plan, "h0123abcd", Stamp(9, 5)))
+    assert (identity, start) == ("h0123abcd", Stamp(9, 5)) and np.array_equal(rows, plan)
+    with pytest.raises(ValueError, match="not a forecast plan record"):
+        decode_plan_record(encode_action_plan(plan))
+    _, executed = decode_executed_action(encode_executed_action(plan[0], Stamp(1, 2), Stamp(3, 4), plan="p7", step=2))
+    assert (executed.plan, executed.step, executed.source, executed.result) == ("p7", 2, Stamp(1, 2), Stamp(3, 4))
+    _, bare = decode_executed_action(encode_executed_action(plan[0], Stamp(1, 2), Stamp(3, 4)))
+    assert (bare.plan, bare.step, bare.source) == (None, None, Stamp(1, 2))  # the label of earlier bags

@@ -136,3 +136,13 @@ def test_an_action_the_held_point_did_not_follow_is_never_paired():
     history.add_action(ExecutedAction(np.array([1, 0.0, 0.04])))  # the held point went +x, not +y
     history.add_state(rope_at(0.1), 4.0)
     assert history.window().states[:, 0, 0].tolist() == [x[2], x[3]]
+
+
+def test_a_plan_is_named_by_its_label_or_its_contents():
+    from ropedreamer_core.plans import plan_id
+
+    plan = np.array([[3.0, 0.01, 0.0], [3.0, 0.0, 0.02]])
+    assert plan_id([("plan mpc-17", 2, 6), ("", 3, 3)], plan) == "mpc-17"
+    unnamed = plan_id([("actions", 2, 6)], plan)
+    assert unnamed == plan_id(None, plan.copy()) and unnamed.startswith("h") and len(unnamed) == 13
+    assert plan_id(None, plan + [0.0, 1e-9, 0.0]) != unnamed

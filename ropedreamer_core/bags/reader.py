@@ -22,11 +22,14 @@ from ropedreamer_core.messages.codec import (
     Stamp,
     decode_executed_action,
     decode_forecast,
+    decode_plan_record,
     decode_pose_array,
 )
 from ropedreamer_core.pairing import Dropped, Pairing, Start, Step
 
-STATE, EXECUTED, FORECAST = (t.resolved() for t in (interfaces.STATE, interfaces.EXECUTED_ACTION, interfaces.FORECAST))
+STATE, EXECUTED, FORECAST, FORECAST_PLAN = (
+    t.resolved() for t in (interfaces.STATE, interfaces.EXECUTED_ACTION, interfaces.FORECAST, interfaces.FORECAST_PLAN)
+)
 NEEDED = (STATE, EXECUTED)
 
 
@@ -40,6 +43,8 @@ class RopeBag:
     executed: list[tuple[int, ExecutedAction]] = dataclasses.field(default_factory=list)
     """``(log_time_ns, executed action)``"""
     forecasts: list[tuple[int, ForecastData]] = dataclasses.field(default_factory=list)
+    forecast_plans: list[tuple[int, str, Stamp, np.ndarray]] = dataclasses.field(default_factory=list)
+    """``(log_time_ns, plan id, start stamp, plan (H, 3))`` of each forecast, where recorded"""
     warnings: list[str] = dataclasses.field(default_factory=list)
     topics: set[str] = dataclasses.field(default_factory=set)
 
@@ -63,7 +68,7 @@ def read_rope_bag(path: str | os.PathLike) -> RopeBag:
     bag = RopeBag(str(path))
     for file in mcap_files(path):
         _read_file(file, bag)
-    for name in ("states", "executed", "forecasts"):
+    for name in ("states", "executed", "forecasts", "forecast_plans"):
         getattr(bag, name).sort(key=lambda item: item[0])
     return bag
 
@@ -99,8 +104,28 @@ def _add_message(bag: RopeBag, topic: str, time_ns: int, data: bytes) -> None:
             bag.executed.append((time_ns, decode_executed_action(data)[1]))
         elif topic == FORECAST:
             bag.forecasts.append((time_ns, decode_forecast(data)))
+        elif topic == FORECAST_PLAN:
+            bag.forecast_plans.append((time_ns, *decode_plan_record(data)))
     except ValueError as error:
         bag.warnings.append(f"{topic} message at {time_ns} ns undecodable: {error}")
+
+
+def plans_of_forecasts(bag: RopeBag) -> list[tuple[str, np.ndarray] | None]:
+    """The ``(plan id, plan (H, 3))`` each of ``bag.forecasts`` answered, None where the bag
+    holds no plan record for it (bags recorded before the predictor published them). The k-th
+    record with a start stamp belongs to the k-th forecast with that stamp (the predictor
+    publishes each record just before its forecast)."""
+    records: dict[object, list[tuple[str, np.ndarray]]] = {}
+    for _, identity, stamp, plan in bag.forecast_plans:
+        records.setdefault(stamp, []).append((identity, plan))
+    taken: dict[object, int] = {}
+    found: list[tuple[str, np.ndarray] | None] = []
+    for _, forecast in bag.forecasts:
+        k = taken.get(forecast.stamp, 0)
+        candidates = records.get(forecast.stamp, [])
+        found.append(candidates[k] if k < len(candidates) else None)
+        taken[forecast.stamp] = k + 1
+    return found
 
 
 @dataclasses.dataclass(frozen=True)

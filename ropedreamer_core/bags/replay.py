@@ -9,7 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ropedreamer_core.bags.reader import FORECAST, RopeBag, Transitions, pair_transitions, read_rope_bag
+from ropedreamer_core.bags.reader import (
+    FORECAST,
+    RopeBag,
+    Transitions,
+    pair_transitions,
+    plans_of_forecasts,
+    read_rope_bag,
+)
 from ropedreamer_core.data import manifest as manifest_io
 from ropedreamer_core.evaluation.metrics import rmse_mm, topology_matches
 
@@ -72,8 +79,28 @@ def forecast_truth(pairs: Transitions, stamp) -> tuple[np.ndarray, np.ndarray] |
     return None
 
 
+def executed_prefix(plan: np.ndarray, actions: np.ndarray) -> int:
+    """How many leading rows of ``plan (H, 3)`` the executed ``actions (H', 3)`` repeat exactly."""
+    n = min(len(plan), len(actions))
+    same = np.all(np.isclose(plan[:n], actions[:n], rtol=0.0, atol=1e-12), axis=1)
+    return int(n if same.all() else np.argmin(same))
+
+
+def _mean_per_step(values: np.ndarray) -> np.ndarray:
+    """Mean over rows of ``values (n, H)`` ignoring NaN; NaN for steps no row reached."""
+    counts = (~np.isnan(values)).sum(0)
+    return np.where(counts > 0, np.nansum(values, 0) / np.maximum(counts, 1), np.nan)
+
+
 def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
-    """Score every recorded ``/rope/forecast`` of the bag; writes ``score.json`` and figures."""
+    """Score the recorded ``/rope/forecast`` messages of the bag; writes ``score.json`` and figures.
+
+    A forecast is scored over the steps its own plan ran from its start state: the bag's plan
+    record (``/rope/forecast/plan``) says which plan it answered, the executed actions after its
+    start state say how many of that plan's rows ran (all, or fewer when a newer plan preempted
+    it); a forecast whose plan did not run from its start state is not scored, and reported.
+    Bags without plan records are scored against whatever followed the start state, and say so.
+    """
     from ropedreamer_core.plots import plot_rmse_per_step, plot_topology_per_step
 
     bag: RopeBag = read_rope_bag(path)
@@ -84,6 +111,8 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     errors = np.full((len(bag.forecasts), horizon), np.nan)
     matches = np.full((len(bag.forecasts), horizon), np.nan)
     notes = list(bag.warnings)
+    plans = plans_of_forecasts(bag)
+    counts = {"plan_did_not_run": 0, "preempted": 0, "unverified": 0}
     for k, (_, forecast) in enumerate(bag.forecasts):
         found = forecast_truth(pairs, forecast.stamp)
         if found is None:
@@ -92,12 +121,24 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
                 f"(stamp {forecast.stamp.sec}.{forecast.stamp.nanosec:09d}) is not in a recorded run"
             )
             continue
-        truth, _ = found
-        steps = min(len(truth), len(forecast.positions))
-        if steps < len(forecast.positions):
-            notes.append(
-                f"forecast {k}: only {steps} of its {len(forecast.positions)} steps were followed by recorded states"
-            )
+        truth, actions = found
+        wanted = len(forecast.positions)
+        if plans[k] is None:
+            counts["unverified"] += 1
+        else:
+            identity, plan = plans[k]
+            ran = executed_prefix(plan, actions)
+            if ran == 0:
+                counts["plan_did_not_run"] += 1
+                notes.append(f"forecast {k}: plan {identity} did not run from its start state: not scored")
+                continue
+            if ran < min(len(plan), len(actions)):
+                counts["preempted"] += 1
+                notes.append(f"forecast {k}: plan {identity} ran {ran} of its {len(plan)} steps: scored those")
+                wanted = min(wanted, ran)
+        steps = min(len(truth), wanted)
+        if steps < wanted:
+            notes.append(f"forecast {k}: only {steps} of its {wanted} steps were followed by recorded states")
         if steps == 0:
             continue
         errors[k, :steps] = rmse_mm(forecast.positions[:steps], truth[:steps])
@@ -111,8 +152,11 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
         "bag": str(path),
         "forecasts": int(len(bag.forecasts)),
         "scored": int(scored.sum()),
-        "rmse_mm_mean": np.nanmean(errors[scored], axis=0).round(3).tolist(),
-        "topology_accuracy": np.nanmean(matches[scored], axis=0).round(4).tolist(),
+        "not_scored_plan_did_not_run": counts["plan_did_not_run"],
+        "scored_preempted": counts["preempted"],
+        "scored_unverified": counts["unverified"],
+        "rmse_mm_mean": _mean_per_step(errors[scored]).round(3).tolist(),
+        "topology_accuracy": _mean_per_step(matches[scored]).round(4).tolist(),
         "scored_per_step": (~np.isnan(errors[scored])).sum(0).tolist(),
         "dropped_transitions": pairs.dropped,
         "resets": pairs.resets,

@@ -143,26 +143,44 @@ class ExecutedAction:
 
     ``source`` and ``result`` are None for executed actions that name no states (bags recorded
     before the sim named them, hand-published messages); stamps are :class:`Stamp` from the sim
-    (any hashable value in tests). Two messages are never equal: each is one event."""
+    (any hashable value in tests). ``plan`` and ``step``: the plan (:func:`plans.plan_id`) and
+    its row that the action was, None for a reset by request or an older bag. Two messages are
+    never equal: each is one event."""
 
     action: np.ndarray
     source: object = None
     result: object = None
     reset: bool = False
+    plan: str | None = None
+    step: int | None = None
 
 
-_EXECUTED_LABEL = re.compile(r"(executed|reset) from (\d+)\.(\d{9}) to (\d+)\.(\d{9})")
+PLAN_ID = r"[A-Za-z0-9_.:-]{1,64}"
+"""What a plan id may hold (see :func:`ropedreamer_core.plans.plan_id`)."""
+_EXECUTED_LABEL = re.compile(
+    rf"(executed|reset) from (\d+)\.(\d{{9}}) to (\d+)\.(\d{{9}})(?: plan ({PLAN_ID}) step (\d+))?"
+)
 
 
-def encode_executed_action(action: np.ndarray, source: Stamp, result: Stamp, reset: bool = False) -> bytes:
+def encode_executed_action(
+    action: np.ndarray,
+    source: Stamp,
+    result: Stamp,
+    reset: bool = False,
+    plan: str | None = None,
+    step: int | None = None,
+) -> bytes:
     """Float64MultiArray CDR bytes of one executed action ``[segment, dx_m, dy_m]``: an action
     plan of one row whose first dimension is labelled ``executed from <sec>.<nanosec> to
     <sec>.<nanosec>`` (``reset from ...`` after an unstable action), the stamps of the state the
-    action started from and of the state it produced."""
+    action started from and of the state it produced, then `` plan <id> step <k>`` when it was
+    row k of plan <id>."""
     label = (
         f"{'reset' if reset else 'executed'} from {source.sec}.{source.nanosec:09d} "
         f"to {result.sec}.{result.nanosec:09d}"
     )
+    if plan is not None:
+        label += f" plan {plan} step {step}"
     return write_action_plan(CdrWriter(), np.asarray(action).reshape(1, 3), label).bytes()
 
 
@@ -176,9 +194,30 @@ def decode_executed_action(data: bytes) -> tuple[list[tuple[str, int, int]], Exe
     match = _EXECUTED_LABEL.fullmatch(dims[0][0]) if dims else None
     if match is None:
         return dims, ExecutedAction(values)
-    kind, *numbers = match.groups()
+    kind, *numbers, plan, step = match.groups()
     source, result = Stamp(int(numbers[0]), int(numbers[1])), Stamp(int(numbers[2]), int(numbers[3]))
-    return dims, ExecutedAction(values, source, result, kind == "reset")
+    return dims, ExecutedAction(values, source, result, kind == "reset", plan, None if step is None else int(step))
+
+
+# ----------------------------------------------------------------------- forecast plan record
+_PLAN_RECORD_LABEL = re.compile(rf"plan ({PLAN_ID}) from (\d+)\.(\d{{9}})")
+
+
+def encode_plan_record(plan: np.ndarray, plan_id: str, start: Stamp) -> bytes:
+    """Float64MultiArray CDR bytes of the plan a forecast answers: its rows ``(H, 3)`` as
+    forecast, the first dimension labelled ``plan <id> from <sec>.<nanosec>`` (the state the
+    forecast starts from). The predictor publishes it just before the forecast."""
+    label = f"plan {plan_id} from {start.sec}.{start.nanosec:09d}"
+    return write_action_plan(CdrWriter(), np.asarray(plan).reshape(-1, 3), label).bytes()
+
+
+def decode_plan_record(data: bytes) -> tuple[str, Stamp, np.ndarray]:
+    """Bytes of :func:`encode_plan_record` -> ``(plan id, start stamp, plan (H, 3))``."""
+    dims, values = decode_float64_multiarray(data)
+    match = _PLAN_RECORD_LABEL.fullmatch(dims[0][0]) if dims else None
+    if match is None or values.size % 3:
+        raise ValueError("not a forecast plan record (label 'plan <id> from <sec>.<nanosec>', rows of 3)")
+    return match.group(1), Stamp(int(match.group(2)), int(match.group(3))), values.reshape(-1, 3)
 
 
 # ------------------------------------------------------------------ MultiDOFJointTrajectory

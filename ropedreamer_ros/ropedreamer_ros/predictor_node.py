@@ -3,12 +3,21 @@
 Topics (relative names, :mod:`ropedreamer_core.interfaces`): subscribes ``rope/state`` and
 ``rope/executed_action`` (the observed trajectory, filtered into the model's latent state over
 the last ``warmup`` steps, as in the paper's protocol), ``rope/held_segment`` (latched) and
-``rope/action`` (plans). For each plan it publishes ``rope/forecast``
+``rope/action`` (plans). For each plan it publishes ``rope/forecast/plan`` (the plan's id, see
+:func:`ropedreamer_core.plans.plan_id`, its rows as forecast and the state the forecast starts
+from), then ``rope/forecast``
 (trajectory_msgs/MultiDOFJointTrajectory: one point per planned action up to ``horizon``, one
 transform per rope point, stamped with the stamp of the state the forecast starts from), written
 as CDR bytes straight from the arrays, and, only while someone subscribes, RViz line strips on
 ``rope/forecast/markers`` (a DELETEALL first, so a shorter forecast leaves no old strips; CDR
 bytes written straight from the arrays as well: ``tools/bench_markers.py``).
+
+Start state: a plan that arrives while the sim is idle starts from the newest state, and is
+forecast from it at once. One that arrives while the sim runs a plan (its executed actions name
+their plan and row, and that plan has rows left) starts later, from a state not reached yet: its
+forecast waits until the sim executes the plan's first row, and starts from the state that row
+started from (a newer plan replaces a waiting one; a plan that never starts gets no forecast,
+and the log says so).
 
 A plan that moves another segment than the held one is refused with a warning (the models were
 trained on held-segment actions only). When the newest state is older than ``stale_after_s`` a
@@ -36,9 +45,10 @@ from ropedreamer_core.messages.codec import (
     decode_pose_array,
     encode_forecast,
     encode_forecast_markers,
+    encode_plan_record,
 )
 from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
-from ropedreamer_core.plans import check_rope_state, parse_action_plan
+from ropedreamer_core.plans import check_rope_state, parse_action_plan, plan_id
 from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, run
 from ropedreamer_ros.topics import qos_of
@@ -78,8 +88,12 @@ class PredictorNode(Node):
         self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does
         self.held_segment: int | None = None  # from rope/held_segment; None: not heard yet
         self._state_received_at: float | None = None  # time.monotonic() of the newest state
+        self._plan_lengths: dict[str, int] = {}  # rows of the plans seen, by id (the newest 100)
+        self._running: tuple[str, int, float] | None = None  # plan, row, time of the newest executed action
+        self._waiting = None  # (plan id, plan rows, arrival time): to forecast when it starts
         i = interfaces
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, i.FORECAST.name, qos_of(i.FORECAST))
+        self.plan_pub = self.create_publisher(Float64MultiArray, i.FORECAST_PLAN.name, qos_of(i.FORECAST_PLAN))
         self.marker_pub = self.create_publisher(MarkerArray, i.FORECAST_MARKERS.name, qos_of(i.FORECAST_MARKERS))
         self.create_subscription(PoseArray, i.STATE.name, self.on_state, qos_of(i.STATE), raw=True)
         self.create_subscription(
@@ -111,7 +125,24 @@ class PredictorNode(Node):
         except ValueError as error:
             self.get_logger().warning(f"ignored {self.resolve_topic_name(interfaces.EXECUTED_ACTION.name)}: {error}")
             return
+        if executed.plan is not None:
+            if self._waiting is not None and executed.plan == self._waiting[0] and executed.step == 0:
+                identity, plan, arrived = self._waiting
+                self._waiting = None
+                if self.history.ready and self.history.window().stamp == executed.source:
+                    self._forecast(identity, plan, arrived)  # from the state its first row starts from
+                else:
+                    self.get_logger().warning(f"plan {identity} started from a state not received: no forecast")
+            self._running = (executed.plan, executed.step, time.monotonic())
         self._log_pairing(self.history.add_action(executed))
+
+    def _sim_busy(self) -> bool:
+        """Whether the sim is running a plan with rows left (as its newest executed action says)."""
+        if self._running is None:
+            return False
+        identity, row, at = self._running
+        length = self._plan_lengths.get(identity)
+        return length is not None and row < length - 1 and time.monotonic() - at < max(1.0, self.stale_after_s)
 
     def on_held_segment(self, message: Int32) -> None:
         if message.data != self.held_segment:
@@ -129,13 +160,31 @@ class PredictorNode(Node):
             dims, values = decode_float64_multiarray(data)
             plan = parse_action_plan(
                 values, self.n_points, self.max_step_m, dims, self.max_plan_actions, self.held_segment
-            )[: self.horizon]
+            )
+            identity = plan_id(dims, plan)
         except ValueError as error:
             self.get_logger().warning(f"ignored a plan on {self.resolve_topic_name(interfaces.ACTION.name)}: {error}")
             return
         if not self.history.ready:
             self.get_logger().warning("got a plan before any rope state: no forecast")
             return
+        self._plan_lengths[identity] = len(plan)
+        while len(self._plan_lengths) > 100:
+            self._plan_lengths.pop(next(iter(self._plan_lengths)))
+        if self._waiting is not None:
+            self.get_logger().info(f"plan {self._waiting[0]} replaced by plan {identity} before it started")
+            self._waiting = None
+        if self._sim_busy():
+            self._waiting = (identity, plan[: self.horizon], start)
+            self.get_logger().info(f"plan {identity}: the sim is busy; forecasting when its first row starts")
+            return
+        self._forecast(identity, plan[: self.horizon], start)
+
+    def _forecast(self, identity: str, plan: np.ndarray, start: float) -> None:
+        """Forecast ``plan (H, 3)`` from the newest state and publish it.
+
+        ``start``: when the plan arrived (``time.perf_counter()``), for the latency log.
+        """
         age_s = time.monotonic() - self._state_received_at
         if age_s > self.stale_after_s:
             self.get_logger().warning(
@@ -146,11 +195,14 @@ class PredictorNode(Node):
         points, frames = self.forecaster.forecast_poses(self._current_belief(), plan[None])
         points = points[0].numpy().astype(np.float64)
         orientations = frames[0].numpy()[..., [1, 2, 3, 0]].astype(np.float64)  # -> ROS (x, y, z, w)
+        self.plan_pub.publish(encode_plan_record(plan, identity, window.stamp))
         self.forecast_pub.publish(encode_forecast(points, orientations, window.stamp, self.frame_id))
         latency_ms = 1e3 * (time.perf_counter() - start)
         if self.marker_pub.get_subscription_count() > 0:
             self.marker_pub.publish(encode_forecast_markers(points, window.stamp, self.frame_id))
-        self.get_logger().debug(f"forecast of {len(plan)} steps published {latency_ms:.1f} ms after the plan arrived")
+        self.get_logger().debug(
+            f"forecast of plan {identity} ({len(plan)} steps) published {latency_ms:.1f} ms after the plan arrived"
+        )
 
     def _current_belief(self):
         """Return the belief of the current window, filtered once per change of the window."""

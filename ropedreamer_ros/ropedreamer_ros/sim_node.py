@@ -16,8 +16,14 @@ Grasp: the rope starts as the dataset's trajectories do, straight, with ``grasp_
 refused with a warning unless ``regrasp`` is true; then the held segment is put down and the new
 one lifted before the action (a motion the shipped models never saw in training), and
 ``rope/held_segment`` says so. When the physics becomes unstable the rope is reset the same way
-and the executed action is marked ``reset``. Plans run in arrival order on a worker thread; at
-most ``queue_depth`` wait, more are logged and dropped.
+and the executed action is marked ``reset``.
+
+Plans run on a worker thread. With ``plan_policy`` ``preempt`` (the default, what model-
+predictive control wants) the newest plan wins: it replaces a plan still waiting, and a running
+plan stops after its current action; each preemption is logged. With ``queue`` plans run in
+arrival order; at most ``queue_depth`` wait, more are refused with a warning. Every executed
+action names its plan and row (``... plan <id> step <k>``, :func:`plans.plan_id`), so a bag
+shows which plans ran, from which state, and how far.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from std_srvs.srv import Trigger
 
 from ropedreamer_core import interfaces
 from ropedreamer_core.messages.codec import Stamp, decode_float64_multiarray, encode_executed_action, encode_pose_array
-from ropedreamer_core.plans import parse_action_plan
+from ropedreamer_core.plans import parse_action_plan, plan_id
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator, SimulationUnstable
 from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, run, stamp_of
@@ -49,7 +55,8 @@ PARAMS = [
     Param("state_rate_hz", 2.0, "rope/state republished at this rate [Hz]", low=0.01, high=1000.0, runtime=True),
     Param("max_step_m", 0.1, "longest accepted action displacement [m]", low=0.0, high=10.0, runtime=True),
     Param("max_plan_actions", 1000, "longest accepted plan [actions]", low=1, high=1_000_000, runtime=True),
-    Param("queue_depth", 4, "plans waiting while one executes", low=1, high=1000),
+    Param("plan_policy", "preempt", "preempt: the newest plan wins; queue: plans run in arrival order"),
+    Param("queue_depth", 4, "plans waiting while one executes (plan_policy queue)", low=1, high=1000),
     Param("frame_id", "world", "frame of rope/state"),
 ]
 
@@ -60,6 +67,9 @@ class SimNode(Node):
         p = declare(self, PARAMS, self._apply)
         self.regrasp, self.max_step_m, self.max_plan_actions = p["regrasp"], p["max_step_m"], p["max_plan_actions"]
         self.frame_id = p["frame_id"]
+        if p["plan_policy"] not in ("preempt", "queue"):
+            raise StartupError(f"bad parameter: plan_policy must be preempt or queue, got {p['plan_policy']!r}")
+        self.preempt = p["plan_policy"] == "preempt"
         try:
             self.sim = RopeSimulator(RopeSceneConfig(n_segments=p["segments"], link_length_m=p["link_length_m"]))
         except ValueError as error:
@@ -79,7 +89,8 @@ class SimNode(Node):
             Float64MultiArray, interfaces.ACTION.name, self.on_plan, qos_of(interfaces.ACTION), raw=True
         )
         self.create_service(Trigger, interfaces.RESET_SERVICE, self.on_reset)
-        self.plans: queue.Queue = queue.Queue(maxsize=p["queue_depth"])
+        self.plans: queue.Queue = queue.Queue(maxsize=1 if self.preempt else p["queue_depth"])
+        self._arrived = 0  # plans accepted so far; a running plan is preempted when a later one arrives
         self._sim_lock = threading.Lock()  # the simulator: the worker's actions, resets
         self._lock = threading.Lock()  # the published state: never between an action and its state
         self._stopping = threading.Event()
@@ -129,11 +140,19 @@ class SimNode(Node):
         except ValueError as error:
             self.get_logger().warning(f"ignored a plan on {self.resolve_topic_name(interfaces.ACTION.name)}: {error}")
             return
+        identity = plan_id(dims, plan)
+        if self.preempt:
+            try:
+                _, waiting, _ = self.plans.get_nowait()
+                self.get_logger().info(f"plan {waiting} replaced before it started by plan {identity}")
+            except queue.Empty:
+                pass
+        self._arrived += 1
         try:
-            self.plans.put_nowait(plan)
+            self.plans.put_nowait((self._arrived, identity, plan))
         except queue.Full:
             self.get_logger().warning(
-                f"plan queue full ({self.plans.maxsize} waiting): dropped a plan of {len(plan)} actions"
+                f"plan queue full ({self.plans.maxsize} waiting): refused plan {identity} of {len(plan)} actions"
             )
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -149,24 +168,30 @@ class SimNode(Node):
         self.sim.reset()
         self.sim.grasp(int(segment))
 
-    def _publish_step(self, action: np.ndarray, reset: bool) -> None:
-        """Publish the executed action and the state it produced (both locks are held)."""
+    def _publish_step(self, action: np.ndarray, reset: bool, plan: str | None = None, step: int | None = None) -> None:
+        """Publish the executed action and the state it produced (both locks are held).
+
+        ``plan`` and ``step`` name the plan and its row that the action was.
+        """
         source, stamp = self._state_stamp, stamp_of(self)
         state = self._encode_state(stamp)
         self._state_bytes, self._state_stamp = state, stamp
-        self.executed_pub.publish(encode_executed_action(action, source, stamp, reset))
+        self.executed_pub.publish(encode_executed_action(action, source, stamp, reset, plan, step))
         self.state_pub.publish(state)
 
     def _execute_plans(self) -> None:
         try:
             while not self._stopping.is_set():
                 try:
-                    plan = self.plans.get(timeout=0.1)
+                    number, identity, plan = self.plans.get(timeout=0.1)
                 except queue.Empty:
                     continue
-                for segment, dx, dy in plan:
+                for step, (segment, dx, dy) in enumerate(plan):
                     if self._stopping.is_set():
                         return
+                    if self.preempt and self._arrived > number:
+                        self.get_logger().info(f"plan {identity} preempted after {step} of {len(plan)} actions")
+                        break
                     with self._sim_lock:
                         held = self.sim.held_segment
                         reset = False
@@ -177,11 +202,12 @@ class SimNode(Node):
                             self._reset_rope(int(segment))
                             reset = True
                         with self._lock:
-                            self._publish_step(np.array([segment, dx, dy]), reset)
+                            self._publish_step(np.array([segment, dx, dy]), reset, identity, step)
                         if self.sim.held_segment != held:
                             self._publish_held()
                     self.executed += 1
-                self.get_logger().info(f"executed a plan of {len(plan)} actions ({self.executed} in all)")
+                else:
+                    self.get_logger().info(f"executed plan {identity} of {len(plan)} actions ({self.executed} in all)")
         except Exception:
             if rclpy.ok(context=self.context) and not self._stopping.is_set():
                 raise

@@ -258,3 +258,47 @@ def test_a_bag_killed_with_sigkill_opens_with_what_arrived_until_a_second_before
     assert len(stamps) == stored > sent // 2
     # the first few may precede discovery; after that nothing is missing, up to the last one sent
     assert stamps == list(range(stamps[0], sent))
+
+
+def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_own_steps(
+    start_node,
+    checkpoint,  # noqa: F811
+    ros_context,
+    tmp_path,
+):
+    from ropedreamer_core.bags.replay import score_bag
+
+    bag = tmp_path / "bag"
+    recorder = start_node("recorder", output_dir=str(bag))
+    sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, state_rate_hz=5.0)
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    recorder.wait_for_log("recording")
+    predictor.wait_for_log("first rope state received")
+    probe = Probe(ros_context)
+    labels = []
+    probe.node.create_subscription(
+        probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
+    )
+    probe.wait_for_subscribers("/rope/action", 3)
+    time.sleep(1.0)  # the recorder must hear every publisher
+    heading = 2.4 * np.arange(300)
+    long_plan = np.column_stack([np.full(300, 3.0), 0.02 * np.cos(heading), 0.02 * np.sin(heading)])
+    probe.plans.publish(probe.Float64MultiArray(data=long_plan.ravel().tolist()))
+    probe.spin_until(lambda: len(labels) >= 5, what="the long plan under way")
+    probe.publish_plan([3, 0.0, 0.02, 3, 0.02, 0.0, 3, 0.0, -0.02])
+    sim.wait_for_log("of 3 actions")
+    preempted = [line for line in sim.log().splitlines() if "preempted after" in line]
+    assert len(preempted) == 1 and "of 300 actions" in preempted[0]
+    steps_run = int(preempted[0].split("preempted after ")[1].split(" of")[0])
+    assert 5 <= steps_run < 300
+    probe.spin_until(lambda: len(labels) >= steps_run + 3, what="the short plan's steps")
+    ids = [label.split(" plan ")[1].split(" step ")[0] for label in labels]
+    assert len(set(ids)) == 2 and ids[-3:] == [ids[-1]] * 3
+    assert [int(label.rsplit(" step ", 1)[1]) for label in labels] == [*range(steps_run), 0, 1, 2]
+    time.sleep(1.0)
+    assert recorder.stop() == 0 and sim.stop() == 0 and predictor.stop() == 0
+    result = score_bag(bag, tmp_path / "score")
+    assert result["forecasts"] == 2 and result["scored"] == 2 and result["scored_preempted"] == 1
+    assert result["scored_unverified"] == 0 and result["not_scored_plan_did_not_run"] == 0
+    assert result["scored_per_step"][:3] == [2, 2, 2] and result["scored_per_step"][3] == 1  # 50-step horizon
+    assert any(f"ran {steps_run} of its 50 steps" in note for note in result["notes"])

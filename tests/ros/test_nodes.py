@@ -280,7 +280,7 @@ def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, 
     probe.publish_plan([3, 0.0, 0.05])
     probe.spin_until(lambda: probe.forecasts, what="a forecast after the bad input")
     probe.spin_until(lambda: probe.executed, what="the good action executed")
-    sim.wait_for_log("executed a plan of 1 actions (1 in all)")
+    sim.wait_for_log("of 1 actions (1 in all)")
     quiet_until = time.monotonic() + 1.0
     probe.spin_until(lambda: time.monotonic() > quiet_until, what="1 s in which nothing else may run")
     assert probe.executed == [[3.0, 0.0, 0.05]]  # only the good action ran
