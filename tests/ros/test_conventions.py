@@ -183,7 +183,10 @@ def test_reset_service_publishes_a_reset_step_the_predictor_sees(start_node, che
     probe.spin_until(lambda: len(labels) >= 4, what="the reset step")
     assert labels[-1].startswith("reset from")
     predictor.wait_for_log("history restarted")
-    state = probe.states[-1].positions
+    sec, nanosec = labels[-1].split(" to ")[1].split()[0].split(".")
+    reset_stamp = Stamp(int(sec), int(nanosec))
+    probe.spin_until(lambda: any(st.stamp == reset_stamp for st in probe.states), what="the reset rope")
+    state = next(st for st in probe.states if st.stamp == reset_stamp).positions
     assert np.allclose(state[:, 1], 0.0, atol=1e-3)  # straight along x again
     assert sim.stop() == 0 and predictor.stop() == 0
 
