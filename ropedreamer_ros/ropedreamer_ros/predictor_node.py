@@ -19,6 +19,11 @@ forecast waits until the sim executes the plan's first row, and starts from the 
 started from (a newer plan replaces a waiting one; a plan that never starts gets no forecast,
 and the log says so).
 
+Load: forecasts run on a worker thread, newest plan first. A plan that arrives while a forecast
+is running waits; a newer one replaces it, and every plan replaced so is counted and logged
+(``superseded``, at most one warning per second), never dropped in silence: when plans arrive
+faster than forecasts, the latency stays about two forecasts, not a growing queue.
+
 A plan that moves another segment than the held one is refused with a warning (the models were
 trained on held-segment actions only). When the newest state is older than ``stale_after_s`` a
 plan still gets its forecast, with a warning that the sim may have stopped. Plan-to-publish
@@ -27,6 +32,7 @@ latency is logged at debug level.
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -91,6 +97,12 @@ class PredictorNode(Node):
         self._plan_lengths: dict[str, int] = {}  # rows of the plans seen, by id (the newest 100)
         self._running: tuple[str, int, float] | None = None  # plan, row, time of the newest executed action
         self._waiting = None  # (plan id, plan rows, arrival time): to forecast when it starts
+        self._queued = None  # (plan id, rows, arrival time, belief, start stamp): the next forecast
+        self.superseded = 0  # plans replaced before their forecast ran
+        self._wake = threading.Condition()
+        self._stopping = False
+        self._worker = threading.Thread(target=self._forecast_worker, name="rope-forecasts", daemon=True)
+        self._worker.start()
         i = interfaces
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, i.FORECAST.name, qos_of(i.FORECAST))
         self.plan_pub = self.create_publisher(Float64MultiArray, i.FORECAST_PLAN.name, qos_of(i.FORECAST_PLAN))
@@ -181,7 +193,7 @@ class PredictorNode(Node):
         self._forecast(identity, plan[: self.horizon], start)
 
     def _forecast(self, identity: str, plan: np.ndarray, start: float) -> None:
-        """Forecast ``plan (H, 3)`` from the newest state and publish it.
+        """Queue the forecast of ``plan (H, 3)`` from the newest state for the worker.
 
         ``start``: when the plan arrived (``time.perf_counter()``), for the latency log.
         """
@@ -191,15 +203,42 @@ class PredictorNode(Node):
                 f"the newest rope state is {age_s:.1f} s old (stale_after_s {self.stale_after_s:g}): "
                 "forecasting from it, but is the sim still running?"
             )
-        window = self.history.window()
-        points, frames = self.forecaster.forecast_poses(self._current_belief(), plan[None])
+        job = (identity, plan, start, self._current_belief(), self.history.window().stamp)
+        with self._wake:
+            if self._queued is not None:
+                self.superseded += 1
+                self.get_logger().warning(
+                    f"plan {self._queued[0]} superseded by plan {identity} before its forecast "
+                    f"({self.superseded} so far): plans arrive faster than forecasts",
+                    throttle_duration_sec=1.0,
+                )
+            self._queued = job
+            self._wake.notify()
+
+    def _forecast_worker(self) -> None:
+        while True:
+            with self._wake:
+                while self._queued is None and not self._stopping:
+                    self._wake.wait()
+                if self._stopping:
+                    return
+                job, self._queued = self._queued, None
+            try:
+                self._publish_forecast(*job)
+            except Exception:
+                if not self._stopping:
+                    raise  # shutting down: the context may have gone first
+
+    def _publish_forecast(self, identity: str, plan: np.ndarray, start: float, belief, stamp) -> None:
+        """Roll ``plan (H, 3)`` out from ``belief`` (the window ending at ``stamp``) and publish."""
+        points, frames = self.forecaster.forecast_poses(belief, plan[None])
         points = points[0].numpy().astype(np.float64)
         orientations = frames[0].numpy()[..., [1, 2, 3, 0]].astype(np.float64)  # -> ROS (x, y, z, w)
-        self.plan_pub.publish(encode_plan_record(plan, identity, window.stamp))
-        self.forecast_pub.publish(encode_forecast(points, orientations, window.stamp, self.frame_id))
+        self.plan_pub.publish(encode_plan_record(plan, identity, stamp))
+        self.forecast_pub.publish(encode_forecast(points, orientations, stamp, self.frame_id))
         latency_ms = 1e3 * (time.perf_counter() - start)
         if self.marker_pub.get_subscription_count() > 0:
-            self.marker_pub.publish(encode_forecast_markers(points, window.stamp, self.frame_id))
+            self.marker_pub.publish(encode_forecast_markers(points, stamp, self.frame_id))
         self.get_logger().debug(
             f"forecast of plan {identity} ({len(plan)} steps) published {latency_ms:.1f} ms after the plan arrived"
         )
@@ -210,6 +249,14 @@ class PredictorNode(Node):
             window = self.history.window()
             self._belief = (self.history.revision, self.forecaster.observe(window.states[None], window.actions[None]))
         return self._belief[1]
+
+    def close(self) -> None:
+        with self._wake:
+            self._stopping = True
+            self._wake.notify()
+        self._worker.join(timeout=5.0)
+        if self.superseded:
+            self.get_logger().info(f"{self.superseded} plans were superseded before their forecast")
 
 
 def main() -> None:

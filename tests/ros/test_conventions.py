@@ -305,3 +305,44 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
     assert result["scored_unverified"] == 0 and result["not_scored_plan_did_not_run"] == 0
     assert result["scored_per_step"][:3] == [2, 2, 2] and result["scored_per_step"][3] == 1  # 50-step horizon
     assert any(f"ran {steps_run} of its 50 steps" in note for note in result["notes"])
+
+
+def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_counted(
+    start_node,
+    checkpoint,  # noqa: F811
+    ros_context,
+):
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from ropedreamer_core.messages.codec import decode_plan_record
+
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    predictor.wait_for_log("ready for ropes")
+    probe = Probe(ros_context)
+    answered = []
+    probe.node.create_subscription(
+        Float64MultiArray, "/rope/forecast/plan", lambda b: answered.append(decode_plan_record(b)[0]), 100, raw=True
+    )
+    probe.wait_for_subscribers("/rope/state", 2)
+    rope = np.column_stack([0.01 * np.arange(SEGMENTS), np.zeros(SEGMENTS), np.full(SEGMENTS, 0.05)])
+    while "first rope state received" not in predictor.log():
+        probe.fake_states.publish(encode_pose_array(rope))
+        probe.spin_until(lambda: True)
+        time.sleep(0.1)
+    plan = np.tile([3.0, 0.0, 0.02], 50)
+    sent = 40
+    for k in range(sent):  # every 2 ms: faster than 50-step forecasts, slower than DDS queues overflow
+        message = Float64MultiArray(data=plan.tolist())
+        message.layout.dim = [MultiArrayDimension(label=f"plan b{k}", size=50, stride=150)]
+        probe.plans.publish(message)
+        time.sleep(0.002)
+    probe.spin_until(lambda: answered and answered[-1] == f"b{sent - 1}", what="the newest plan's forecast")
+    quiet_until = time.monotonic() + 1.0
+    probe.spin_until(lambda: time.monotonic() > quiet_until, what="1 s in which nothing else may come")
+    assert predictor.stop() == 0
+    log = predictor.log()
+    superseded = int(log.split(" plans were superseded before their forecast")[0].rsplit(" ", 1)[1])
+    order = [int(identity[1:]) for identity in answered]
+    assert order == sorted(order) and len(answered) < sent  # newest first, never an older one after
+    assert len(answered) + superseded == sent  # every plan answered or counted
+    assert "superseded by plan" in log and "Traceback" not in log
