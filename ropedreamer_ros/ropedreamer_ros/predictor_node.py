@@ -16,13 +16,14 @@ Start state: a plan that arrives while the sim is idle starts from the newest st
 forecast from it at once. One that arrives while the sim runs a plan (its executed actions name
 their plan and row, and that plan has rows left) starts later, from a state not reached yet: its
 forecast waits until the sim executes the plan's first row, and starts from the state that row
-started from (a newer plan replaces a waiting one; a plan that never starts gets no forecast,
-and the log says so).
+started from (plans the sim replaced before they started get no forecast, and are counted as
+superseded).
 
 Load: forecasts run on a worker thread, newest plan first. A plan that arrives while a forecast
-is running waits; a newer one replaces it, and every plan replaced so is counted and logged
-(``superseded``, at most one warning per second), never dropped in silence: when plans arrive
-faster than forecasts, the latency stays about two forecasts, not a growing queue.
+is running waits; a newer one replaces it, as it replaces a plan waiting for a busy sim; every
+plan replaced so is counted and logged (``superseded``, at most one warning per second; the total
+at shutdown), never dropped in silence: when plans arrive faster than forecasts, the latency
+stays about two forecasts, not a growing queue.
 
 A plan that moves another segment than the held one is refused with a warning (the models were
 trained on held-segment actions only). When the newest state is older than ``stale_after_s`` a
@@ -96,7 +97,7 @@ class PredictorNode(Node):
         self._state_received_at: float | None = None  # time.monotonic() of the newest state
         self._plan_lengths: dict[str, int] = {}  # rows of the plans seen, by id (the newest 100)
         self._running: tuple[str, int, float] | None = None  # plan, row, time of the newest executed action
-        self._waiting = None  # (plan id, plan rows, arrival time): to forecast when it starts
+        self._waiting: dict[str, tuple[np.ndarray, float]] = {}  # plans the busy sim has not started, by id
         self._queued = None  # (plan id, rows, arrival time, belief, start stamp): the next forecast
         self.superseded = 0  # plans replaced before their forecast ran
         self._wake = threading.Condition()
@@ -138,9 +139,14 @@ class PredictorNode(Node):
             self.get_logger().warning(f"ignored {self.resolve_topic_name(interfaces.EXECUTED_ACTION.name)}: {error}")
             return
         if executed.plan is not None:
-            if self._waiting is not None and executed.plan == self._waiting[0] and executed.step == 0:
-                identity, plan, arrived = self._waiting
-                self._waiting = None
+            if executed.step == 0 and executed.plan in self._waiting:
+                identity = executed.plan
+                for older in list(self._waiting):  # arrived before it: the sim replaced them unstarted
+                    if older == identity:
+                        break
+                    self._supersede(older, identity, "before it started")
+                    del self._waiting[older]
+                plan, arrived = self._waiting.pop(identity)
                 if self.history.ready and self.history.window().stamp == executed.source:
                     self._forecast(identity, plan, arrived)  # from the state its first row starts from
                 else:
@@ -183,13 +189,17 @@ class PredictorNode(Node):
         self._plan_lengths[identity] = len(plan)
         while len(self._plan_lengths) > 100:
             self._plan_lengths.pop(next(iter(self._plan_lengths)))
-        if self._waiting is not None:
-            self.get_logger().info(f"plan {self._waiting[0]} replaced by plan {identity} before it started")
-            self._waiting = None
         if self._sim_busy():
-            self._waiting = (identity, plan[: self.horizon], start)
-            self.get_logger().info(f"plan {identity}: the sim is busy; forecasting when its first row starts")
+            self._waiting.pop(identity, None)  # the same plan again: wait for its newest arrival
+            self._waiting[identity] = (plan[: self.horizon], start)
+            while len(self._waiting) > 100:
+                self._supersede(next(iter(self._waiting)), identity, "before it started")
+                del self._waiting[next(iter(self._waiting))]
+            self.get_logger().debug(f"plan {identity}: the sim is busy; forecasting when its first row starts")
             return
+        for older in list(self._waiting):  # the sim is idle: these will not start any more
+            self._supersede(older, identity, "before it started")
+        self._waiting.clear()
         self._forecast(identity, plan[: self.horizon], start)
 
     def _forecast(self, identity: str, plan: np.ndarray, start: float) -> None:
@@ -206,14 +216,18 @@ class PredictorNode(Node):
         job = (identity, plan, start, self._current_belief(), self.history.window().stamp)
         with self._wake:
             if self._queued is not None:
-                self.superseded += 1
-                self.get_logger().warning(
-                    f"plan {self._queued[0]} superseded by plan {identity} before its forecast "
-                    f"({self.superseded} so far): plans arrive faster than forecasts",
-                    throttle_duration_sec=1.0,
-                )
+                self._supersede(self._queued[0], identity, "before its forecast ran")
             self._queued = job
             self._wake.notify()
+
+    def _supersede(self, old: str, new: str, when: str) -> None:
+        """Count and log (at most once a second) a plan replaced by a newer one without a forecast."""
+        self.superseded += 1
+        self.get_logger().warning(
+            f"plan {old} superseded by plan {new} {when} ({self.superseded} so far): "
+            "plans arrive faster than they start or are forecast",
+            throttle_duration_sec=1.0,
+        )
 
     def _forecast_worker(self) -> None:
         while True:
