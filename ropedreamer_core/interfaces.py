@@ -13,13 +13,15 @@ import dataclasses
 
 @dataclasses.dataclass(frozen=True)
 class Topic:
-    """One topic: relative ``name``, ROS 2 ``type_name``, KEEP_LAST ``depth``, reliable, and
-    ``latched`` (transient local: a late subscriber gets the last ``depth`` samples)."""
+    """One topic: relative ``name``, ROS 2 ``type_name``, KEEP_LAST ``depth``, reliable,
+    ``latched`` (transient local: a late subscriber gets the last ``depth`` samples) and
+    ``recorded`` (the recorder stores it)."""
 
     name: str
     type_name: str
     depth: int
     latched: bool = False
+    recorded: bool = True
 
     def resolved(self, namespace: str = "/") -> str:
         """The absolute name in ``namespace``: ``/rope/state``, ``/r1/rope/state``."""
@@ -31,6 +33,9 @@ STATE = Topic("rope/state", "geometry_msgs/msg/PoseArray", depth=100)
 100: a short rope executes an action every few milliseconds, and a reliable KEEP_LAST writer
 overwrites samples a slow reader has not taken; 100 covers a 50-action plan with the
 republished states in between."""
+LATEST_STATE = Topic("rope/state/latest", "geometry_msgs/msg/PoseArray", depth=1, latched=True, recorded=False)
+"""The same messages as ``rope/state`` whenever the rope changes, latched: a late subscriber gets
+the rope as it is at once (not recorded: it repeats ``rope/state``)."""
 EXECUTED_ACTION = Topic("rope/executed_action", "std_msgs/msg/Float64MultiArray", depth=100)
 """``[segment, dx, dy]`` of every executed action, just before the state it produced (its layout
 label names both states' stamps, see :func:`messages.codec.encode_executed_action`)."""
@@ -48,6 +53,7 @@ HELD_SEGMENT = Topic("rope/held_segment", "std_msgs/msg/Int32", depth=1, latched
 
 TOPICS: tuple[Topic, ...] = (
     STATE,
+    LATEST_STATE,
     ACTION,
     EXECUTED_ACTION,
     FORECAST,
@@ -55,7 +61,9 @@ TOPICS: tuple[Topic, ...] = (
     FORECAST_MARKERS,
     HELD_SEGMENT,
 )
-"""Everything the node set publishes (and the recorder records)."""
+"""Everything the node set publishes."""
+RECORDED: tuple[Topic, ...] = tuple(topic for topic in TOPICS if topic.recorded)
+"""What the recorder records."""
 
 RESET_SERVICE = "rope/reset"
 """std_srvs/srv/Trigger on the sim: a straight rope, the held segment grasped again; the
@@ -63,5 +71,5 @@ predictor's history sees it as a reset (the executed action is marked ``reset``)
 
 
 def topic_types(namespace: str = "/") -> dict[str, str]:
-    """Absolute topic name in ``namespace`` -> type name, for every topic of :data:`TOPICS`."""
-    return {topic.resolved(namespace): topic.type_name for topic in TOPICS}
+    """Absolute topic name in ``namespace`` -> type name, for every topic the recorder records."""
+    return {topic.resolved(namespace): topic.type_name for topic in RECORDED}

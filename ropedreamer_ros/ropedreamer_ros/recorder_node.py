@@ -1,6 +1,6 @@
 """``ros2 run ropedreamer_ros recorder``: every topic of the node set into a rosbag2 MCAP bag.
 
-Subscribes every topic of :data:`ropedreamer_core.interfaces.TOPICS` under the node's namespace
+Subscribes every topic of :data:`ropedreamer_core.interfaces.RECORDED` under the node's namespace
 (``/rope/...`` by default; ``-r __ns:=/r1`` records ``/r1/rope/...``) and stores the messages
 as received (serialized), under their resolved names. Parameter ``output_dir``: the bag
 directory to create (default ``rope_<date>_<time>`` in the working directory). Every
@@ -40,17 +40,17 @@ class RecorderNode(Node):
         super().__init__("rope_recorder")
         p = declare(self, PARAMS)
         output = p["output_dir"] or time.strftime("rope_%Y%m%d_%H%M%S")
-        names = {topic: self.resolve_topic_name(topic.name) for topic in interfaces.TOPICS}
+        names = {topic: self.resolve_topic_name(topic.name) for topic in interfaces.RECORDED}
         try:
             self.bag = BagWriter(
                 output,
-                {names[topic]: topic.type_name for topic in interfaces.TOPICS},
+                {names[topic]: topic.type_name for topic in interfaces.RECORDED},
                 qos_profile(QOS_DEPTH),
-                latched=frozenset(names[topic] for topic in interfaces.TOPICS if topic.latched),
+                latched=frozenset(names[topic] for topic in interfaces.RECORDED if topic.latched),
             )
         except (FileExistsError, OSError) as error:
             raise StartupError(f"cannot create the bag: {error}") from None
-        for topic in interfaces.TOPICS:
+        for topic in interfaces.RECORDED:
             qos = qos_of(topic, depth=topic.depth if topic.latched else QOS_DEPTH)
             self.create_subscription(
                 message_class(topic.type_name), topic.name, self._writer_for(names[topic]), qos, raw=True

@@ -7,7 +7,8 @@ orientation; stamped when the state was reached, republished byte-identical) at
 ``state_rate_hz`` and after every executed action, ``rope/executed_action`` (Float64MultiArray
 ``[segment, dx, dy]`` whose layout label names the stamps of the state the action started from
 and of the state it produced, see :func:`ropedreamer_core.messages.codec.encode_executed_action`)
-just before that state, and ``rope/held_segment`` (std_msgs/Int32, latched). Service
+just before that state, ``rope/state/latest`` (the same state whenever it changes, latched, for
+late subscribers) and ``rope/held_segment`` (std_msgs/Int32, latched). Service
 ``rope/reset`` (std_srvs/Trigger): a straight rope, the held segment grasped again, published as
 a ``reset`` executed action.
 
@@ -81,6 +82,9 @@ class SimNode(Node):
             raise StartupError(f"grasp_segment {grasp} is not a segment of a {p['segments']}-segment rope")
         self.sim.grasp(grasp)
         self.state_pub = self.create_publisher(PoseArray, interfaces.STATE.name, qos_of(interfaces.STATE))
+        self.latest_pub = self.create_publisher(
+            PoseArray, interfaces.LATEST_STATE.name, qos_of(interfaces.LATEST_STATE)
+        )
         self.executed_pub = self.create_publisher(
             Float64MultiArray, interfaces.EXECUTED_ACTION.name, qos_of(interfaces.EXECUTED_ACTION)
         )
@@ -101,6 +105,7 @@ class SimNode(Node):
         self._worker = threading.Thread(target=self._execute_plans, name="rope-sim", daemon=True)
         self._worker.start()
         self.publish_state()
+        self.latest_pub.publish(self._state_bytes)
         self._publish_held()
         self.get_logger().info(
             f"rope of {p['segments']} segments ready, segment {grasp} held (rope/held_segment); "
@@ -178,6 +183,7 @@ class SimNode(Node):
         self._state_bytes, self._state_stamp = state, stamp
         self.executed_pub.publish(encode_executed_action(action, source, stamp, reset, plan, step))
         self.state_pub.publish(state)
+        self.latest_pub.publish(state)
 
     def _execute_plans(self) -> None:
         try:

@@ -346,3 +346,17 @@ def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_
     assert order == sorted(order) and len(answered) < sent  # newest first, never an older one after
     assert len(answered) + superseded == sent  # every plan answered or counted
     assert "superseded by plan" in log and "Traceback" not in log
+
+
+def test_a_late_subscriber_gets_the_latest_state_at_once(start_node, ros_context):
+    from geometry_msgs.msg import PoseArray
+
+    sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, state_rate_hz=0.01)  # rope/state every 100 s
+    sim.wait_for_log("waiting for plans")
+    time.sleep(1.0)  # the start-up state on rope/state has gone by
+    probe = Probe(ros_context)
+    latest = []
+    probe.node.create_subscription(PoseArray, "/rope/state/latest", latest.append, _latched())
+    probe.spin_until(lambda: latest, timeout_s=10, what="the latched latest state")
+    assert len(latest[0].poses) == SEGMENTS and not probe.states  # rope/state itself had nothing new
+    assert sim.stop() == 0
