@@ -3,7 +3,7 @@
 Names are relative (``rope/state``), so a node started in a namespace (``-r __ns:=/r1``) uses
 ``/r1/rope/state``; in the default namespace they are the ``/rope/...`` topics of the README.
 This module has no ROS import: the nodes turn a :class:`Topic` into an rclpy QoS profile
-(``ropedreamer_ros.qos``), the bag writer into rosbag2's metadata record.
+(``ropedreamer_ros.topics``), the bag writer into rosbag2's metadata record.
 """
 
 from __future__ import annotations
@@ -39,8 +39,9 @@ the rope as it is at once (not recorded: it repeats ``rope/state``)."""
 EXECUTED_ACTION = Topic("rope/executed_action", "std_msgs/msg/Float64MultiArray", depth=100)
 """``[segment, dx, dy]`` of every executed action, just before the state it produced (its layout
 label names both states' stamps, see :func:`messages.codec.encode_executed_action`)."""
-ACTION = Topic("rope/action", "std_msgs/msg/Float64MultiArray", depth=10)
-"""Action plans: rows ``[segment, dx_m, dy_m]``."""
+ACTION = Topic("rope/action", "std_msgs/msg/Float64MultiArray", depth=100)
+"""Action plans: rows ``[segment, dx_m, dy_m]``. Depth 100: a burst of plans waits in full for
+the nodes, which then count every plan they supersede (none is overwritten unseen)."""
 FORECAST = Topic("rope/forecast", "trajectory_msgs/msg/MultiDOFJointTrajectory", depth=10)
 """One forecast per plan: a point per planned step, a transform per rope point."""
 FORECAST_PLAN = Topic("rope/forecast/plan", "std_msgs/msg/Float64MultiArray", depth=10)

@@ -11,7 +11,9 @@ import re
 
 import numpy as np
 
-_NAMED_PLAN = re.compile(r"plan ([A-Za-z0-9_.:-]{1,64})")
+from ropedreamer_core.messages.codec import PLAN_ID
+
+_NAMED_PLAN = re.compile(rf"plan ({PLAN_ID})")
 
 
 def plan_id(dims: list | None, plan: np.ndarray) -> str:

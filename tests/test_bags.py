@@ -284,3 +284,20 @@ def test_bad_bags_give_one_line_or_read_as_far_as_they_go(trajectory, tmp_path, 
         assert message in err and err.count("\n") == 1
     assert main(["bag2data", str(cut), "--out", str(tmp_path / "from_killed"), "--actions-per-trajectory", "5"]) == 0
     assert "data ends early" in capsys.readouterr().out
+
+
+def test_a_bag_killed_between_flushes_opens_even_after_a_full_chunk(trajectory, tmp_path):
+    """rosbags closes a chunk by itself at 1 MiB; the provisional end must follow it there too."""
+    writer = BagWriter(tmp_path / "bag")
+    state = encode_pose_array(trajectory.states[0])
+    for k in range(4000):  # ~3.5 MB: three chunks close between the flushes below
+        writer.write("/rope/state", state, 1000 + k)
+        if k == 10:
+            writer.flush()
+    killed = tmp_path / "killed"
+    shutil.copytree(tmp_path / "bag", killed)  # the files as a kill -9 now would leave them
+    writer.close()
+    with AnyReader([killed]) as reader:
+        stored = sum(1 for _ in reader.messages())
+    assert 11 < stored < 4000  # beyond the last flush: everything in the chunks closed since
+    assert len(read_rope_bag(killed).states) == stored

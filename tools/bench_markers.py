@@ -20,7 +20,8 @@ REPEATS = 20
 
 
 def python_markers(points: np.ndarray) -> bytes:
-    """What the predictor did before: Marker objects, then rclpy's serializer."""
+    """The same MarkerArray built the way the predictor built its markers before (Marker objects,
+    then rclpy's serializer)."""
     clear = Marker(ns="rope_forecast", type=Marker.LINE_STRIP, action=Marker.DELETEALL)
     clear.header.frame_id = "world"
     clear.pose.orientation.w = 1.0

@@ -125,7 +125,7 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
         wanted = len(forecast.positions)
         if plans[k] is None:
             counts["unverified"] += 1
-        else:
+        elif len(actions):
             identity, plan = plans[k]
             ran = executed_prefix(plan, actions)
             if ran == 0:

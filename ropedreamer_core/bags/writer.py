@@ -9,8 +9,9 @@ Crash safety: :meth:`BagWriter.flush` (the recorder calls it every second) write
 chunk, ends the file with a data-end record and a footer without summary (MCAP readers then scan
 the data section: rosbags, the ``mcap`` library and this project's reader all do), syncs it to
 disk, and rewrites ``metadata.yaml`` with the current counts. The next chunk overwrites that
-provisional ending, and :meth:`BagWriter.close` writes the full summary. A writer killed with
-``kill -9`` leaves a bag that opens as it was at its last flush.
+provisional ending and is followed by a new one (also a chunk rosbags closes by itself at
+1 MiB), and :meth:`BagWriter.close` writes the full summary. A writer killed with ``kill -9``
+leaves a bag that opens with everything up to its last flush or its last full chunk.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
+from ropedreamer_core import interfaces
 from ropedreamer_core.interfaces import topic_types
 
 _NEVER = QosTime(0x7FFFFFFF, 0xFFFFFFFF)  # rosbag2's "infinite" duration
@@ -66,7 +68,7 @@ class BagWriter:
         path: str | os.PathLike,
         topics: dict[str, str] | None = None,
         qos: Qos | None = None,
-        latched: frozenset[str] = frozenset(),
+        latched: frozenset[str] | None = None,
     ):
         self.path = Path(path)
         if self.path.exists():
@@ -77,6 +79,8 @@ class BagWriter:
         self._writer.open()
         profile = qos or qos_profile(depth=100)
         latched_profile = qos_profile(1, latched=True)
+        if latched is None:  # the node set's latched topics, in the default namespace
+            latched = frozenset(t.resolved() for t in interfaces.RECORDED if t.latched)
         self._connections = {
             topic: self._writer.add_connection(
                 topic,
@@ -94,19 +98,28 @@ class BagWriter:
         """Store one serialized message received at ``timestamp_ns`` (nanoseconds)."""
         if topic not in self._connections:
             raise KeyError(f"{topic} is not a topic of this bag ({', '.join(self._connections)})")
+        storage = self._writer.storage
+        chunks = len(storage.chunks)
         self._writer.write(self._connections[topic], timestamp_ns, data)
         self.counts[topic] += 1
+        if len(storage.chunks) != chunks:  # rosbags closed a full (1 MiB) chunk over the provisional end
+            self._end_provisionally()
+
+    def _end_provisionally(self) -> None:
+        """End the file with :data:`_PROVISIONAL_END`, to be overwritten by what comes next."""
+        bio = self._writer.storage.bio
+        end = bio.tell()
+        bio.write(_PROVISIONAL_END)
+        bio.flush()
+        bio.seek(end)
 
     def flush(self) -> None:
         """Make everything written so far durable and readable (see the module docstring)."""
         storage = self._writer.storage
         if storage.chunk.msgs:  # a chunk with messages (the first also holds schemas, channels)
             storage.close_chunk()
-        end = storage.bio.tell()
-        storage.bio.write(_PROVISIONAL_END)
-        storage.bio.flush()
+        self._end_provisionally()
         os.fsync(storage.bio.fileno())
-        storage.bio.seek(end)  # the next chunk, or the summary, replaces the provisional end
         self._write_metadata()
 
     def _write_metadata(self) -> None:

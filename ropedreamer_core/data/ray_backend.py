@@ -62,8 +62,10 @@ def ray_shards(
             try:
                 yield ray.get(ready[0])
             except ray.exceptions.RayError as error:
+                for ref in pending:  # do not leave the rest running on a shared cluster
+                    ray.cancel(ref, force=True)
                 raise RuntimeError(
-                    f"shard {shard} failed on the Ray cluster after {MAX_RETRIES} retries: {error}; "
+                    f"shard {shard} failed on the Ray cluster: {error}; "
                     "finished shards are kept, re-run the same command to resume"
                 ) from None
     finally:

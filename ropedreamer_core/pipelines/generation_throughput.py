@@ -56,6 +56,8 @@ def measure_throughput(
     estimate_actions: int = 100,
 ) -> dict:
     """Generate ``spec`` with each backend (see the module docstring); returns the figures."""
+    if workers < 2:
+        raise ValueError(f"the parallel runs need at least 2 workers, got {workers}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs = [("local", 1), ("local", workers), ("ray", workers)]

@@ -94,10 +94,11 @@ def init_ranks(device: str) -> tuple[Ranks, torch.device]:
     return ranks, chosen
 
 
-def leave() -> None:
-    """Leave the process group (after the last collective)."""
+def leave(barrier: bool = True) -> None:
+    """Leave the process group: after the last collective (``barrier``), or at once on an error."""
     if dist.is_initialized():
-        dist.barrier()
+        if barrier:
+            dist.barrier()
         dist.destroy_process_group()
 
 

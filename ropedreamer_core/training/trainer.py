@@ -252,9 +252,12 @@ def train(
         return _train(data_dir, out_dir, config, Ranks(), choose_device(device), progress)
     ranks, dev = init_ranks(device)
     try:
-        return _train(data_dir, out_dir, config, ranks, dev, progress if ranks.is_main else None)
-    finally:
-        leave()
+        record = _train(data_dir, out_dir, config, ranks, dev, progress if ranks.is_main else None)
+    except BaseException:
+        leave(barrier=False)  # the other ranks may be inside a collective: do not wait for them
+        raise
+    leave()
+    return record
 
 
 def _train(

@@ -11,7 +11,8 @@ rope_sim:
     state_rate_hz: 2.0      # rope/state republished at this rate [Hz] (runtime)
     max_step_m: 0.1         # longest accepted action displacement [m] (runtime)
     max_plan_actions: 1000  # longest accepted plan (runtime)
-    queue_depth: 4          # plans waiting while one executes
+    plan_policy: preempt    # preempt: the newest plan wins after the current action; queue: arrival order
+    queue_depth: 4          # plans waiting while one executes (plan_policy queue)
     frame_id: world
 rope_predictor:
   ros__parameters:

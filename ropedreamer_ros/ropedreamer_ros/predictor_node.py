@@ -159,8 +159,11 @@ class PredictorNode(Node):
         if self._running is None:
             return False
         identity, row, at = self._running
+        if time.monotonic() - at >= max(1.0, self.stale_after_s):
+            return False
         length = self._plan_lengths.get(identity)
-        return length is not None and row < length - 1 and time.monotonic() - at < max(1.0, self.stale_after_s)
+        # rows left, or plans still waiting: the sim may have just started one of them
+        return bool(self._waiting) or (length is not None and row < length - 1)
 
     def on_held_segment(self, message: Int32) -> None:
         if message.data != self.held_segment:
@@ -239,9 +242,10 @@ class PredictorNode(Node):
                 job, self._queued = self._queued, None
             try:
                 self._publish_forecast(*job)
-            except Exception:
-                if not self._stopping:
-                    raise  # shutting down: the context may have gone first
+            except Exception as error:
+                if self._stopping:
+                    return  # shutting down: the context may have gone first
+                self.get_logger().error(f"forecast of plan {job[0]} failed: {type(error).__name__}: {error}")
 
     def _publish_forecast(self, identity: str, plan: np.ndarray, start: float, belief, stamp) -> None:
         """Roll ``plan (H, 3)`` out from ``belief`` (the window ending at ``stamp``) and publish."""

@@ -10,7 +10,8 @@ and of the state it produced, see :func:`ropedreamer_core.messages.codec.encode_
 just before that state, ``rope/state/latest`` (the same state whenever it changes, latched, for
 late subscribers) and ``rope/held_segment`` (std_msgs/Int32, latched). Service
 ``rope/reset`` (std_srvs/Trigger): a straight rope, the held segment grasped again, published as
-a ``reset`` executed action.
+a ``reset`` executed action; a running plan stops after its current action, a waiting one is
+dropped.
 
 Grasp: the rope starts as the dataset's trajectories do, straight, with ``grasp_segment``
 (random from ``seed`` when -1) lifted 50 mm and held. A plan that moves another segment is
@@ -161,6 +162,12 @@ class SimNode(Node):
             )
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._arrived += 1  # the running plan stops after its current action
+        try:
+            _, waiting, _ = self.plans.get_nowait()
+            self.get_logger().info(f"plan {waiting} dropped by the reset before it started")
+        except queue.Empty:
+            pass
         with self._sim_lock:
             self._reset_rope(self.sim.held_segment)
             with self._lock:
@@ -214,10 +221,12 @@ class SimNode(Node):
                     self.executed += 1
                 else:
                     self.get_logger().info(f"executed plan {identity} of {len(plan)} actions ({self.executed} in all)")
-        except Exception:
+        except Exception as error:
             if rclpy.ok(context=self.context) and not self._stopping.is_set():
-                raise
-            # shutting down (SIGINT / SIGTERM mid-plan): the context went first; nothing to report
+                # the sim cannot go on executing plans: say so and end the node
+                self.get_logger().fatal(f"plan execution failed: {type(error).__name__}: {error}")
+                self.context.try_shutdown()
+            # else shutting down (SIGINT / SIGTERM mid-plan): the context went first; nothing to report
 
     def close(self) -> None:
         self._stopping.set()

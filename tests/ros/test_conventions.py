@@ -3,6 +3,7 @@ segment, plan limits, the reset service, staleness, clean shutdown mid-plan, DEL
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -83,12 +84,18 @@ def test_parameters_are_described_changed_at_runtime_or_refused(start_node, chec
     probe.node.create_subscription(MarkerArray, "/rope/forecast/markers", markers.append, 10)
     probe.wait_for_subscribers("/rope/action", 2)
     probe.spin_until(lambda: probe.node.count_publishers("/rope/forecast/markers") >= 1, what="the markers")
-    for length in (5, 1):
-        probe.publish_plan([3, 0.0, 0.02] * length)
-        probe.spin_until(lambda: len(markers) >= (2 if length == 1 else 1), what="markers")
-    assert [f.positions.shape for _, f in probe.forecasts] == [(2, SEGMENTS, 3), (1, SEGMENTS, 3)]  # new horizon
+    deadline = time.monotonic() + 30
+    while not markers:  # until the predictor has seen the probe's marker subscription
+        assert time.monotonic() < deadline, "no markers"
+        probe.publish_plan([3, 0.0, 0.02] * 5)
+        pause = time.monotonic() + 0.3
+        probe.spin_until(lambda: time.monotonic() > pause)
+    probe.publish_plan([3, 0.0, 0.02])
+    probe.spin_until(lambda: probe.forecasts[-1][1].positions.shape[0] == 1, what="the 1-step forecast")
+    probe.spin_until(lambda: len(markers[-1].markers) == 2, what="its markers")
+    assert {f.positions.shape for _, f in probe.forecasts[:-1]} == {(2, SEGMENTS, 3)}  # the new horizon
     # each forecast's markers clear the previous ones first: no stale strips after a shorter one
-    assert [[m.action for m in array.markers] for array in markers] == [
+    assert [[m.action for m in array.markers] for array in markers[-2:]] == [
         [Marker.DELETEALL, Marker.ADD, Marker.ADD],
         [Marker.DELETEALL, Marker.ADD],
     ]
@@ -293,7 +300,7 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
     preempted = [line for line in sim.log().splitlines() if "preempted after" in line]
     assert len(preempted) == 1 and "of 300 actions" in preempted[0]
     steps_run = int(preempted[0].split("preempted after ")[1].split(" of")[0])
-    assert 5 <= steps_run < 300
+    assert 5 <= steps_run < 50  # preempted within the forecast's 50 steps
     probe.spin_until(lambda: len(labels) >= steps_run + 3, what="the short plan's steps")
     ids = [label.split(" plan ")[1].split(" step ")[0] for label in labels]
     assert len(set(ids)) == 2 and ids[-3:] == [ids[-1]] * 3
@@ -329,19 +336,23 @@ def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_
         probe.fake_states.publish(encode_pose_array(rope))
         probe.spin_until(lambda: True)
         time.sleep(0.1)
+    plans = probe.node.create_publisher(Float64MultiArray, "/rope/action", 100)  # a burst: keep all of it
+    probe.spin_until(lambda: probe.node.count_subscribers("/rope/action") >= 1, what="the predictor")
+    time.sleep(0.5)
     plan = np.tile([3.0, 0.0, 0.02], 50)
     sent = 40
     for k in range(sent):  # every 2 ms: faster than 50-step forecasts, slower than DDS queues overflow
         message = Float64MultiArray(data=plan.tolist())
         message.layout.dim = [MultiArrayDimension(label=f"plan b{k}", size=50, stride=150)]
-        probe.plans.publish(message)
+        plans.publish(message)
         time.sleep(0.002)
     probe.spin_until(lambda: answered and answered[-1] == f"b{sent - 1}", what="the newest plan's forecast")
     quiet_until = time.monotonic() + 1.0
     probe.spin_until(lambda: time.monotonic() > quiet_until, what="1 s in which nothing else may come")
     assert predictor.stop() == 0
     log = predictor.log()
-    superseded = int(log.split(" plans were superseded before their forecast")[0].rsplit(" ", 1)[1])
+    found = re.search(r"(\d+) plans were superseded before their forecast", log)
+    superseded = int(found.group(1)) if found else 0
     order = [int(identity[1:]) for identity in answered]
     assert order == sorted(order) and len(answered) < sent  # newest first, never an older one after
     assert len(answered) + superseded == sent  # every plan answered or counted
