@@ -357,7 +357,7 @@ def _train(
             done += 1
             if not len(batch):  # a last batch smaller than the world size
                 continue
-            inputs = window_inputs(io, train_split, batch, config.window, flips if config.mirror else None)
+            inputs = window_inputs(io, train_split, batch, config.window, flips)
             parts = train_step(step, optimizer, *inputs, error, config, dev)
             for key, value in parts.items():
                 sums[key] = sums.get(key, 0.0) + value * len(batch)

@@ -20,6 +20,29 @@ def _latched():
     return QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+ROPE = np.column_stack([0.01 * np.arange(SEGMENTS), np.zeros(SEGMENTS), np.full(SEGMENTS, 0.05)])
+"""A straight rope 50 mm above the table, for the tests that play the sim's part."""
+
+
+def _feed_until_ready(probe, predictor) -> None:
+    """Publish :data:`ROPE` until the predictor has its first state (the two have matched)."""
+    deadline = time.monotonic() + 30
+    while "first rope state received" not in predictor.log():
+        assert time.monotonic() < deadline, predictor.log()
+        probe.fake_states.publish(encode_pose_array(ROPE))
+        probe.spin_until(lambda: True)
+        time.sleep(0.2)
+
+
+def _executed_labels(probe) -> list[str]:
+    """The layout labels of every executed action the probe will receive, in order."""
+    labels: list[str] = []
+    probe.node.create_subscription(
+        probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
+    )
+    return labels
+
+
 def _exit_line(node) -> str:
     assert node.process.wait(timeout=30) == 1
     log = node.log()
@@ -175,10 +198,7 @@ def test_reset_service_publishes_a_reset_step_the_predictor_sees(start_node, che
     predictor = start_node("predictor", checkpoint=str(checkpoint))
     predictor.wait_for_log("first rope state received")
     probe = Probe(ros_context)
-    labels = []
-    probe.node.create_subscription(
-        probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
-    )
+    labels = _executed_labels(probe)
     probe.wait_for_subscribers("/rope/action", 2)
     probe.publish_plan([3, 0.0, 0.03] * 3)
     probe.spin_until(lambda: len(labels) >= 3, what="the plan executed")
@@ -203,13 +223,7 @@ def test_a_stale_state_gets_a_warning(start_node, checkpoint, ros_context):  # n
     predictor.wait_for_log("ready for ropes")
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the predictor's
-    rope = np.column_stack([0.01 * np.arange(SEGMENTS), np.zeros(SEGMENTS), np.full(SEGMENTS, 0.05)])
-    deadline = time.monotonic() + 30
-    while "first rope state received" not in predictor.log():  # until the two have matched
-        assert time.monotonic() < deadline, predictor.log()
-        probe.fake_states.publish(encode_pose_array(rope))
-        probe.spin_until(lambda: True)
-        time.sleep(0.2)
+    _feed_until_ready(probe, predictor)
     time.sleep(1.0)  # no sim: nothing new arrives
     probe.publish_plan([3, 0.0, 0.02])
     predictor.wait_for_log("is the sim still running?")
@@ -249,11 +263,10 @@ def test_a_bag_killed_with_sigkill_opens_with_what_arrived_until_a_second_before
     recorder.wait_for_log("recording")
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the recorder's
-    rope = np.column_stack([0.01 * np.arange(SEGMENTS), np.zeros(SEGMENTS), np.full(SEGMENTS, 0.05)])
     sent = 0
     deadline = time.monotonic() + 3.0
     while time.monotonic() < deadline:  # 3 s at ~50 Hz, message i stamped i s
-        probe.fake_states.publish(encode_pose_array(rope, stamp=Stamp(sent, 0)))
+        probe.fake_states.publish(encode_pose_array(ROPE, stamp=Stamp(sent, 0)))
         sent += 1
         probe.spin_until(lambda: True)
         time.sleep(0.02)
@@ -285,10 +298,7 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
     recorder.wait_for_log("recording")
     predictor.wait_for_log("first rope state received")
     probe = Probe(ros_context)
-    labels = []
-    probe.node.create_subscription(
-        probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
-    )
+    labels = _executed_labels(probe)
     probe.wait_for_subscribers("/rope/action", 3)
     time.sleep(1.0)  # the recorder must hear every publisher
     heading = 2.4 * np.arange(300)
@@ -331,11 +341,7 @@ def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_
         Float64MultiArray, "/rope/forecast/plan", lambda b: answered.append(decode_plan_record(b)[0]), 100, raw=True
     )
     probe.wait_for_subscribers("/rope/state", 2)
-    rope = np.column_stack([0.01 * np.arange(SEGMENTS), np.zeros(SEGMENTS), np.full(SEGMENTS, 0.05)])
-    while "first rope state received" not in predictor.log():
-        probe.fake_states.publish(encode_pose_array(rope))
-        probe.spin_until(lambda: True)
-        time.sleep(0.1)
+    _feed_until_ready(probe, predictor)
     plans = probe.node.create_publisher(Float64MultiArray, "/rope/action", 100)  # a burst: keep all of it
     probe.spin_until(lambda: probe.node.count_subscribers("/rope/action") >= 1, what="the predictor")
     time.sleep(0.5)
