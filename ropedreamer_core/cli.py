@@ -214,7 +214,8 @@ def _cmd_params(args: argparse.Namespace) -> None:
 def _cmd_bench_model(args: argparse.Namespace) -> None:
     import torch
 
-    from ropedreamer_core.models.bench import benchmark_model, fast_dtype
+    from ropedreamer_core.models.bench import benchmark_model
+    from ropedreamer_core.models.fast import fast_dtype
     from ropedreamer_core.sim.bench import machine_description
     from ropedreamer_core.training.trainer import choose_device
 

@@ -17,20 +17,6 @@ from ropedreamer_core.models.registry import build_model, model_config, paramete
 from ropedreamer_core.models.representation import to_points
 
 
-def cpu_has_amx_bf16() -> bool:
-    """True when the CPU advertises AMX bf16 tiles (``amx_bf16`` in /proc/cpuinfo)."""
-    try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            return any(line.startswith("flags") and "amx_bf16" in line.split() for line in cpuinfo)
-    except OSError:
-        return False
-
-
-def fast_dtype(device: torch.device) -> torch.dtype:
-    """bf16 where the hardware has fast bf16 matmuls (CUDA, AMX CPUs), else float32."""
-    return torch.bfloat16 if device.type == "cuda" or cpu_has_amx_bf16() else torch.float32
-
-
 def _autocast(device: torch.device, dtype: torch.dtype):
     if dtype == torch.float32:
         return contextlib.nullcontext()

@@ -41,8 +41,9 @@ class Checkpoint:
     training: dict
     path: str
 
-    def forecaster(self) -> Forecaster:
-        return Forecaster(self.model, self.io)
+    def forecaster(self, path: str = "eager") -> Forecaster:
+        """A :class:`Forecaster` of this model; ``path="fast"`` for the fast inference path."""
+        return Forecaster(self.model, self.io, path)
 
     def check_rope(self, n_segments: int, link_length_m: float) -> None:
         """Raise :class:`CheckpointError` unless the model was trained for this rope."""

@@ -5,6 +5,10 @@ representation and normalisation belong to its :class:`~ropedreamer_core.models.
 same object the trainer fed the model through, so callers never see normalised state vectors.
 Any model with ``observe(states, actions).last()`` and ``rollout(belief, actions)`` fits: the
 RSSMs and the one-step baselines.
+
+``path="fast"`` forecasts through :mod:`ropedreamer_core.models.fast` (the native batch-1 kernel,
+folded weights, bf16 for large batches; within 0.5 mm of the reference); ``path="eager"`` (the
+default) through the model's own PyTorch modules in fp32, the reference the evaluation reports.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from typing import NamedTuple
 
 import torch
 
+from ropedreamer_core.models.fast import fast_path
 from ropedreamer_core.models.frames import WindowFrame
 from ropedreamer_core.models.io import ModelIO
 
@@ -29,16 +34,37 @@ class Forecaster:
     """A trained model with its :class:`ModelIO`, for a rope of ``n_segments`` points.
 
     Points are ``(..., L, 3)`` [m]; actions ``(..., 3)`` rows ``[segment, dx_m, dy_m]``.
+    ``path`` is ``"eager"`` or ``"fast"`` (module docstring); the fast path is built and run once
+    here, so the first real forecast does not pay for it.
     """
 
-    def __init__(self, model: torch.nn.Module, io: ModelIO):
+    PATHS = ("eager", "fast")
+
+    def __init__(self, model: torch.nn.Module, io: ModelIO, path: str = "eager"):
         if io.config != model.config:
             raise ValueError("the model and its ModelIO were built for different configs")
+        if path not in self.PATHS:
+            raise ValueError(f"path must be one of {', '.join(self.PATHS)}, got {path!r}")
         self.model = model.eval()
         self.device = next(model.parameters()).device
         self.io = io.to(self.device)
         self.n_segments = model.config.n_segments
         self.link_length_m = model.config.link_length_m
+        self.path = path
+        self._fast = fast_path(self.model) if path == "fast" else None
+        if self._fast is not None:
+            self._warm_up()
+
+    @property
+    def description(self) -> str:
+        """The path forecasts take, in words (for logs)."""
+        return "eager PyTorch (fp32)" if self._fast is None else self._fast.description
+
+    def _warm_up(self) -> None:
+        straight = torch.zeros(1, 2, self.n_segments, 3, device=self.device)
+        straight[..., 0] = torch.arange(self.n_segments, device=self.device) * self.link_length_m
+        still = torch.zeros(1, 1, 3, device=self.device)
+        self.predict(straight, still, still.expand(1, 2, 3))
 
     @torch.no_grad()
     def observe(self, points, actions) -> Belief:
@@ -55,14 +81,22 @@ class Forecaster:
         filtered = self.model.observe(states, moves)
         return self.io.decode(self.model.decode_recon(filtered.h, filtered.z), frame)
 
-    def _rollout(self, belief: Belief, plan) -> torch.Tensor:
-        """Predicted normalised state vectors ``(B, H, D)`` in the belief's frame."""
-        return self.model.rollout(belief.latent, self.io.encode_actions(plan, belief.frame))
+    def _rollout(self, belief: Belief, plan, steps: list[int] | None = None) -> torch.Tensor:
+        """Predicted normalised state vectors ``(B, H, D)`` in the belief's frame (``(B, S, D)``
+        at ``steps`` only, when given)."""
+        actions = self.io.encode_actions(plan, belief.frame)
+        if self._fast is not None:
+            return self._fast.rollout(belief.latent, actions, steps)
+        states = self.model.rollout(belief.latent, actions)
+        return states if steps is None else states[:, steps]
 
     @torch.no_grad()
-    def forecast(self, belief: Belief, plan) -> torch.Tensor:
-        """Open-loop forecast of ``plan (B, H, 3)`` after the warm-up: points ``(B, H, L, 3)`` [m]."""
-        return self.io.decode(self._rollout(belief, plan), belief.frame)
+    def forecast(self, belief: Belief, plan, steps: list[int] | None = None) -> torch.Tensor:
+        """Open-loop forecast of ``plan (B, H, 3)`` after the warm-up: points ``(B, H, L, 3)`` [m].
+
+        ``steps`` (indices into the plan's H steps, e.g. ``[-1]`` for the last) decodes only those:
+        ``(B, len(steps), L, 3)``; models that can (the paper's RSSM) skip decoding the others."""
+        return self.io.decode(self._rollout(belief, plan, steps), belief.frame)
 
     @torch.no_grad()
     def forecast_poses(self, belief: Belief, plan) -> tuple[torch.Tensor, torch.Tensor]:

@@ -132,8 +132,15 @@ class ResidualRSSM(RSSM):
     def step_state(self, h: torch.Tensor, z: torch.Tensor, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The next rope ``(B, 3 L)`` after ``state (B, 3 L)`` and ``action (B, 3)``, from the
         latent ``h, z`` of the next step."""
+        change = self.pred_decoder(torch.cat([h, z, self.state_encoder(state)], dim=-1))
+        return self.place(change, state, action)
+
+    def place(self, change: torch.Tensor, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The next rope ``(B, 3 L)`` from the decoder's ``change (B, 3 K)`` (mode coefficients;
+        ``(B, 3 L)`` per point without modes): the change of ``state``, the grasp bump, and the
+        projection onto a rope whose held point moved by the action's (dx, dy)."""
         points = state.unflatten(-1, (-1, 3))
-        delta = self.pred_decoder(torch.cat([h, z, self.state_encoder(state)], dim=-1)).unflatten(-1, (-1, 3))
+        delta = change.unflatten(-1, (-1, 3))
         if self.modes is not None:
             delta = self.modes.to(delta.dtype) @ delta  # (L, K) @ (B, K, 3) -> (B, L, 3)
         held = action[:, 0].long()

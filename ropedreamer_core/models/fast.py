@@ -1,0 +1,276 @@
+"""The fast inference path: the forecasts of a model's own ``rollout``, in less time.
+
+:func:`fast_path` wraps a trained model (eval mode) in an object with the model's
+``rollout(start, actions)`` signature plus ``steps`` (the forecast steps a caller wants, default
+all). What each family gets was chosen by measurement (``ropedreamer bench-model --paths``):
+
+- **RSSMs at batch 1** (a forecast for one plan): the whole rollout in one call of the native
+  kernel (``rssm_kernel.c``: fp16 weights, fp32 arithmetic, no Python per step; RopeDreamer-Res
+  runs its latent and state chains on two threads). Without a C compiler: the batched path.
+- **RSSMs batched** (many plans): PyTorch with RopeDreamer-Res's decoder folded (its first layer
+  times the state encoder's last linear layer, one matrix where there were two) and its first
+  layer applied to every step's latent in one product; bf16 matmuls on AMX or CUDA for batches
+  of at least :data:`BF16_MIN_BATCH`, with the rope geometry kept in fp32.
+- **One-step baselines**: IN-BiLSTM's own rollout under bf16 autocast on AMX/CUDA; GA-Net's in
+  fp32 (bf16 measured no faster and less accurate; nothing faster found yet).
+
+Every path stays within 0.5 mm RMSE of the fp32 eager forecast (``tests/test_fast_path.py``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+
+from ropedreamer_core.models import native
+from ropedreamer_core.models.inbilstm import INBiLSTM
+from ropedreamer_core.models.residual_rssm import ResidualLatent, ResidualRSSM
+from ropedreamer_core.models.rssm import RSSM, Latent
+
+BF16_MIN_BATCH = 64
+"""Batches from this size run their matmuls in bf16 where the hardware has fast bf16; below it the
+cast costs more than it saves."""
+
+
+def cpu_has_amx_bf16() -> bool:
+    """True when the CPU advertises AMX bf16 tiles (``amx_bf16`` in /proc/cpuinfo)."""
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            return any(line.startswith("flags") and "amx_bf16" in line.split() for line in cpuinfo)
+    except OSError:
+        return False
+
+
+def fast_dtype(device: torch.device) -> torch.dtype:
+    """bf16 where the hardware has fast bf16 matmuls (CUDA, AMX CPUs), else float32."""
+    return torch.bfloat16 if device.type == "cuda" or cpu_has_amx_bf16() else torch.float32
+
+
+def _autocast(device: torch.device, batch: int):
+    dtype = fast_dtype(device)
+    if batch < BF16_MIN_BATCH or dtype == torch.float32:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=dtype)
+
+
+def _select(states: torch.Tensor, steps: list[int] | None) -> torch.Tensor:
+    return states if steps is None else states[:, steps]
+
+
+class _Folded(NamedTuple):
+    """RopeDreamer-Res's prediction decoder with the state encoder's last layer folded in."""
+
+    pre_weight: torch.Tensor  # (d_hidden, d_rnn + d_z): the first layer on [h, z]
+    pre_bias: torch.Tensor  # (d_hidden,): its bias plus the embedding bias carried through
+    encoder: torch.nn.Linear  # the state encoder's first layer (3 L -> d_hidden)
+    folded: torch.Tensor  # (d_hidden, d_hidden): first layer (embedding part) @ encoder's last layer
+    rest: torch.nn.Sequential  # the decoder after its first layer's ELU
+
+
+def _fold(model: ResidualRSSM) -> _Folded:
+    c = model.config
+    first, embedding_layer = model.pred_decoder[0], model.state_encoder[2]
+    split = c.d_rnn + c.d_z
+    on_embedding = first.weight[:, split:].double()
+    folded = (on_embedding @ embedding_layer.weight.double()).float()
+    bias = (first.bias.double() + on_embedding @ embedding_layer.bias.double()).float()
+    return _Folded(
+        first.weight[:, :split].contiguous(),
+        bias,
+        model.state_encoder[0],
+        folded,
+        model.pred_decoder[2:],
+    )
+
+
+class _FoldedActions(NamedTuple):
+    """The RSSM's action gates ``W_a (embed(segment) + D2 elu(D1 (dx, dy) + b1) + b2) + b_ih`` as
+    ``table[segment] + folded elu(D1 (dx, dy) + b1)``: one matrix product per action where there were two."""
+
+    table: torch.Tensor  # (n_segments, 3 d_rnn)
+    hidden: torch.nn.Linear  # D1: (dx, dy) -> d_action
+    folded: torch.Tensor  # (3 d_rnn, d_action): W_a @ D2
+
+
+def _fold_actions(model: RSSM) -> _FoldedActions:
+    w_action = model.gru.weight_ih[:, model.config.d_z :].double()
+    second = model.displacement_encoder[2]
+    bias = model.gru.bias_ih.double() + w_action @ second.bias.double()
+    table = model.segment_embedding.weight.double() @ w_action.T + bias
+    folded = w_action @ second.weight.double()
+    return _FoldedActions(table.float(), model.displacement_encoder[0], folded.float())
+
+
+def _gates(actions: _FoldedActions, moves: torch.Tensor) -> torch.Tensor:
+    """:meth:`RSSM.action_gates` of ``moves (..., 3)`` through the folded weights."""
+    hidden = F.elu(actions.hidden(moves[..., 1:]))
+    return actions.table[moves[..., 0].long()] + F.linear(hidden, actions.folded)
+
+
+class _Weights:
+    """fp16 copies of weight matrices padded to 16 columns, kept alive for the native kernel."""
+
+    def __init__(self):
+        self.tensors: list[torch.Tensor] = []
+
+    def keep(self, tensor: torch.Tensor) -> int:
+        self.tensors.append(tensor)
+        return tensor.data_ptr()
+
+    def linear(self, weight: torch.Tensor, bias: torch.Tensor | None = None) -> native.Linear:
+        n_out, n_in = weight.shape
+        if weight.abs().max() > torch.finfo(torch.float16).max:
+            raise ValueError("a weight does not fit in fp16")
+        padded = F.pad(weight.detach().float(), (0, -n_in % 16)).to(torch.float16).contiguous()
+        b = self.keep(bias.detach().float().contiguous()) if bias is not None else None
+        return native.Linear(self.keep(padded), b, n_out, n_in)
+
+    def floats(self, tensor: torch.Tensor) -> int:
+        return self.keep(tensor.detach().float().contiguous())
+
+
+class RSSMFastPath:
+    """Fast rollouts of an :class:`RSSM` or :class:`ResidualRSSM` (see the module docstring).
+
+    ``native=False`` skips the kernel (the PyTorch path at every batch size); ``threads`` is the
+    kernel's thread count (default ``torch.get_num_threads()``).
+    """
+
+    def __init__(self, model: RSSM, native_kernel: bool = True, threads: int | None = None):
+        self.model = model.eval()
+        self.residual = isinstance(model, ResidualRSSM)
+        self.threads = threads or torch.get_num_threads()
+        device = next(model.parameters()).device
+        with torch.no_grad():
+            self.actions = _fold_actions(model)
+            self.folded = _fold(model) if self.residual else None
+            self.library = native.load() if native_kernel and device.type == "cpu" else None
+            if self.library is not None:
+                self._structs = self._native_structs()
+
+    @property
+    def description(self) -> str:
+        """Which path a batch-1 forecast takes, for logs and benchmarks."""
+        if self.library is None:
+            return "PyTorch (folded decoder)" if self.residual else "PyTorch"
+        chains = f"two chains on {min(self.threads, 2)} threads" if self.residual else "one thread"
+        return f"native fp16 kernel ({chains})"
+
+    def _native_structs(self) -> tuple[native.ActionNet, native.LatentNet, native.StateNet | None]:
+        model, c, w = self.model, self.model.config, _Weights()
+        self._weights = w
+        actions = native.ActionNet(
+            c.n_segments,
+            w.floats(self.actions.table),
+            w.linear(self.actions.hidden.weight, self.actions.hidden.bias),
+            w.linear(self.actions.folded),
+        )
+        prior = [model.prior_net[0], model.prior_net[2], model.prior_net[4]]
+        latent = native.LatentNet(
+            c.d_rnn,
+            c.d_z,
+            w.linear(model.gru.weight_ih[:, : c.d_z]),
+            w.linear(model.gru.weight_hh, model.gru.bias_hh),
+            (native.Linear * 3)(
+                w.linear(prior[0].weight, prior[0].bias),
+                w.linear(prior[1].weight, prior[1].bias),
+                w.linear(prior[2].weight[: c.d_z], prior[2].bias[: c.d_z]),
+            ),
+        )
+        if not self.residual:
+            return actions, latent, None
+        f = self.folded
+        rest = f.rest
+        state = native.StateNet(
+            c.n_segments,
+            c.n_modes,
+            c.grasp_width,
+            c.link_length,
+            w.linear(f.pre_weight[:, : c.d_rnn], f.pre_bias),
+            w.linear(f.pre_weight[:, c.d_rnn :]),
+            w.linear(f.encoder.weight, f.encoder.bias),
+            w.linear(f.folded),
+            (native.Linear * 2)(w.linear(rest[0].weight, rest[0].bias), w.linear(rest[2].weight, rest[2].bias)),
+            w.linear(rest[4].weight, rest[4].bias),
+            w.floats(model.modes) if model.modes is not None else None,
+        )
+        return actions, latent, state
+
+    @torch.no_grad()
+    def rollout(self, start: Latent | ResidualLatent, actions: torch.Tensor, steps: list[int] | None = None):
+        """The model's ``rollout(start, actions)`` ``(B, H, D)``, at ``steps`` only when given."""
+        if actions.shape[0] == 1 and self.library is not None:
+            return self._native(start, actions, steps)
+        with _autocast(actions.device, actions.shape[0]):
+            if not self.residual:
+                imagined = self._imagine(start, actions)
+                return self.model.decode_pred(_select(imagined.h, steps), _select(imagined.z, steps)).float()
+            return _select(self._residual(start, actions), steps)
+
+    def _imagine(self, start: Latent | ResidualLatent, actions: torch.Tensor) -> Latent:
+        """:meth:`RSSM.imagine` with the folded action gates."""
+        return self.model.imagine(start, actions, _gates(self.actions, actions))
+
+    def _residual(self, start: ResidualLatent, actions: torch.Tensor) -> torch.Tensor:
+        model, f = self.model, self.folded
+        imagined = self._imagine(start, actions)
+        pre = F.linear(torch.cat([imagined.h, imagined.z], dim=-1), f.pre_weight, f.pre_bias)
+        state, states = start.state, []
+        for t in range(actions.shape[1]):
+            hidden = F.elu(pre[:, t] + F.linear(F.elu(f.encoder(state)), f.folded))
+            change = f.rest(hidden).float()
+            with torch.autocast(actions.device.type, enabled=False):  # the rope geometry in fp32
+                state = model.place(change, state, actions[:, t])
+            states.append(state)
+        return torch.stack(states, dim=1)
+
+    def _native(self, start, actions: torch.Tensor, steps: list[int] | None) -> torch.Tensor:
+        c, (action_net, latent, state) = self.model.config, self._structs
+        horizon = actions.shape[1]
+        moves = actions[0].float().contiguous()
+        h0, z0 = start.h[0].float().contiguous(), start.z[0].float().contiguous()
+        s0 = start.state[0].float().contiguous() if self.residual else None
+        hs, zs = torch.empty(horizon, c.d_rnn), torch.empty(horizon, c.d_z)
+        states = torch.empty(horizon, c.state_dim) if self.residual else None
+        pointer = lambda t: None if t is None else t.data_ptr()  # noqa: E731
+        status = self.library.rssm_rollout(
+            ctypes.byref(action_net),
+            ctypes.byref(latent),
+            ctypes.byref(state) if state is not None else None,
+            horizon,
+            *map(pointer, (moves, h0, z0, s0, hs, zs, states)),
+            self.threads,
+        )
+        if status == 1:
+            raise ValueError(f"an action holds a segment outside 0..{c.n_segments - 1}")
+        if self.residual:
+            return _select(states[None], steps)
+        return self.model.decode_pred(_select(hs[None], steps), _select(zs[None], steps))
+
+
+class OneStepFastPath:
+    """A one-step baseline's own rollout, under bf16 autocast where that was measured faster."""
+
+    def __init__(self, model: torch.nn.Module, bf16: bool):
+        self.model = model.eval()
+        self.bf16 = bf16
+        self.description = "PyTorch, bf16 autocast" if bf16 else "PyTorch fp32 (its eager rollout)"
+
+    @torch.no_grad()
+    def rollout(self, start, actions: torch.Tensor, steps: list[int] | None = None) -> torch.Tensor:
+        dtype = fast_dtype(actions.device) if self.bf16 else torch.float32
+        with torch.autocast(actions.device.type, dtype=dtype, enabled=dtype != torch.float32):
+            return _select(self.model.rollout(start, actions).float(), steps)
+
+
+def fast_path(model: torch.nn.Module, native_kernel: bool = True) -> RSSMFastPath | OneStepFastPath:
+    """The fast path of ``model`` (any registered family)."""
+    if isinstance(model, RSSM):
+        return RSSMFastPath(model, native_kernel)
+    # GA-Net: bf16 was slower than fp32 here (269 vs 264 ms per 50-step forecast) and off by
+    # more than the accuracy budget; IN-BiLSTM: 2.3x faster in bf16 (769 vs 1778 ms).
+    return OneStepFastPath(model, bf16=isinstance(model, INBiLSTM))

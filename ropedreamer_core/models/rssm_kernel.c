@@ -1,0 +1,335 @@
+/* Batch-1 RSSM rollouts in one native call (ropedreamer_core/models/native.py builds and loads it).
+ *
+ * At batch 1 a forecast step is a chain of matrix-vector products whose weights come from cache,
+ * so its cost is bytes of weights read plus per-op overhead. Here the whole rollout runs without
+ * returning to Python, the weights are stored as IEEE half floats (fp32 accumulation, fp32
+ * activations: half the bytes of fp32), and RopeDreamer-Res runs its two chains on two threads:
+ *
+ *   latent chain (main thread):  h_{t+1} = GRU(h_t, z_t, a_t),  z_{t+1} = prior mean(h_{t+1})
+ *   state chain (second thread): s_{t+1} = step_state(h_{t+1}, z_{t+1}, s_t, a_t)
+ *
+ * The latent chain never reads the rope, so the state chain follows one step behind and each
+ * thread keeps its own weights in its own core's cache. Both chains compute exactly what the
+ * PyTorch modules compute (rssm.py, residual_rssm.py), up to rounding.
+ *
+ * Layout: every matrix is row-major (n_out, ld) with ld = n_in rounded up to 16 and zero columns
+ * beyond n_in; every vector a matrix reads has ld entries, zero beyond n_in.
+ */
+#include <math.h>
+#include <pthread.h>
+#include <sched.h>
+#include <stdatomic.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
+#define PAD16(n) (((n) + 15) & ~15)
+
+typedef uint16_t half_t; /* IEEE binary16 bit pattern (numpy float16 / torch.float16) */
+
+typedef struct {
+    const half_t *w;
+    const float *b; /* bias (n_out) or NULL */
+    int n_out, n_in;
+} Linear;
+
+#if !defined(__AVX512F__)
+static float half_to_float(half_t h) {
+    uint32_t sign = (uint32_t)(h & 0x8000) << 16, exponent = (h >> 10) & 0x1f, mantissa = h & 0x3ff, bits;
+    if (exponent == 0x1f) {
+        bits = sign | 0x7f800000u | (mantissa << 13);
+    } else if (exponent) {
+        bits = sign | ((exponent + 112) << 23) | (mantissa << 13);
+    } else if (mantissa) { /* subnormal */
+        float value = ldexpf((float)mantissa, -24);
+        return sign ? -value : value;
+    } else {
+        bits = sign;
+    }
+    float value;
+    memcpy(&value, &bits, sizeof value);
+    return value;
+}
+#endif
+
+/* y = W x + b (+ y when accumulate); x has PAD16(n_in) entries. Four rows at a time: four
+ * independent accumulators share each load of x. */
+static void gemv(const Linear *layer, const float *x, float *y, int accumulate) {
+    const int ld = PAD16(layer->n_in);
+    int o = 0;
+#if defined(__AVX512F__)
+    for (; o + 4 <= layer->n_out; o += 4) {
+        const half_t *row = layer->w + (size_t)o * ld;
+        __m512 acc0 = _mm512_setzero_ps(), acc1 = _mm512_setzero_ps();
+        __m512 acc2 = _mm512_setzero_ps(), acc3 = _mm512_setzero_ps();
+        for (int i = 0; i < ld; i += 16) {
+            const __m512 xv = _mm512_loadu_ps(x + i);
+            acc0 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + i))), xv, acc0);
+            acc1 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + ld + i))), xv, acc1);
+            acc2 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + 2 * ld + i))), xv, acc2);
+            acc3 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + 3 * ld + i))), xv, acc3);
+        }
+        float sums[4] = {_mm512_reduce_add_ps(acc0), _mm512_reduce_add_ps(acc1), _mm512_reduce_add_ps(acc2),
+                         _mm512_reduce_add_ps(acc3)};
+        for (int k = 0; k < 4; k++) {
+            float sum = sums[k] + (layer->b ? layer->b[o + k] : 0.0f);
+            y[o + k] = accumulate ? y[o + k] + sum : sum;
+        }
+    }
+    for (; o < layer->n_out; o++) {
+        const half_t *row = layer->w + (size_t)o * ld;
+        __m512 acc = _mm512_setzero_ps();
+        for (int i = 0; i < ld; i += 16)
+            acc = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + i))),
+                                  _mm512_loadu_ps(x + i), acc);
+        float sum = _mm512_reduce_add_ps(acc) + (layer->b ? layer->b[o] : 0.0f);
+        y[o] = accumulate ? y[o] + sum : sum;
+    }
+#else
+    for (; o < layer->n_out; o++) {
+        const half_t *row = layer->w + (size_t)o * ld;
+        float sum = 0.0f;
+        for (int i = 0; i < layer->n_in; i++) sum += half_to_float(row[i]) * x[i];
+        if (layer->b) sum += layer->b[o];
+        y[o] = accumulate ? y[o] + sum : sum;
+    }
+#endif
+}
+
+static void elu(float *x, int n) {
+    for (int i = 0; i < n; i++) x[i] = x[i] > 0.0f ? x[i] : expm1f(x[i]);
+}
+
+static float sigmoid(float x) { return 1.0f / (1.0f + expf(-x)); }
+
+/* ------------------------------------------------------------------ the action gates */
+typedef struct {
+    int n_segments;
+    const float *table; /* (n_segments, 3 d_rnn): segment embedding through the GRU input weights, all biases */
+    Linear hidden;      /* the displacement encoder's first layer (2 inputs) */
+    Linear folded;      /* (3 d_rnn, d_action): GRU input weights (action part) @ the encoder's last layer */
+} ActionNet;
+
+/* gates[t][o] for rows o in [row0, row1) of every step; four steps share each load of a weight row */
+static void action_gates(const ActionNet *net, int steps, const float *actions, const float *hidden, float *gates,
+                         int row0, int row1) {
+    const int ld = PAD16(net->folded.n_in), width = net->folded.n_out;
+    for (int t0 = 0; t0 < steps; t0 += 4) {
+        const int block = steps - t0 < 4 ? steps - t0 : 4;
+        for (int o = row0; o < row1; o++) {
+            const half_t *row = net->folded.w + (size_t)o * ld;
+            float sums[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+#if defined(__AVX512F__)
+            __m512 acc[4] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};
+            for (int i = 0; i < ld; i += 16) {
+                const __m512 w = _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + i)));
+                for (int k = 0; k < block; k++)
+                    acc[k] = _mm512_fmadd_ps(w, _mm512_loadu_ps(hidden + (size_t)(t0 + k) * ld + i), acc[k]);
+            }
+            for (int k = 0; k < block; k++) sums[k] = _mm512_reduce_add_ps(acc[k]);
+#else
+            for (int k = 0; k < block; k++)
+                for (int i = 0; i < net->folded.n_in; i++)
+                    sums[k] += half_to_float(row[i]) * hidden[(size_t)(t0 + k) * ld + i];
+#endif
+            for (int k = 0; k < block; k++) {
+                const int segment = (int)actions[3 * (t0 + k)];
+                gates[(size_t)(t0 + k) * width + o] = net->table[(size_t)segment * width + o] + sums[k];
+            }
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ the latent chain */
+typedef struct {
+    int d_rnn, d_z;
+    Linear gru_z;  /* (3 d_rnn, d_z): the z part of the GRU input weights */
+    Linear gru_hh; /* (3 d_rnn, d_rnn) with bias_hh */
+    Linear prior[3]; /* the prior MLP, its last layer cut to the mean rows (d_z) */
+} LatentNet;
+
+/* ------------------------------------------------------------------ the state chain */
+typedef struct {
+    int n_points, n_modes;   /* n_modes 0: the decoder's output is the change of every point */
+    float grasp_width, link; /* link length in normalised units */
+    Linear pre_h, pre_z;     /* the decoder's first layer on h and z; pre_h carries the folded bias */
+    Linear encoder;          /* the state encoder's first layer (3 L inputs) */
+    Linear folded;           /* decoder first layer on the embedding x the encoder's second layer */
+    Linear hidden[2];        /* the decoder's two hidden layers */
+    Linear out;              /* the decoder's last layer: n_modes x 3 (or 3 L) outputs */
+    const float *modes;      /* (L, n_modes) cosine modes, or NULL */
+} StateNet;
+
+typedef struct {
+    const ActionNet *action;
+    const LatentNet *latent;
+    const StateNet *state; /* NULL: latent chain only (the paper's RSSM) */
+    int steps;
+    const float *actions; /* (steps, 3): segment, dx, dy (normalised) */
+    float *hidden;        /* (steps, PAD16(d_action)): the displacement encoder's hidden layer */
+    float *gates;         /* (steps, 3 d_rnn): the actions' GRU input gates incl. bias_ih */
+    float *h_out, *z_out; /* (steps, d_rnn), (steps, d_z) */
+    float *states_out;    /* (steps, 3 L), with state */
+    const float *h0, *z0, *s0;
+    _Atomic int ready; /* latent steps done */
+} Rollout;
+
+static void latent_chain(Rollout *r) {
+    const LatentNet *net = r->latent;
+    const int d = net->d_rnn, dz = net->d_z, width = net->prior[0].n_out;
+    float *h = calloc(PAD16(d), sizeof(float)), *z = calloc(PAD16(dz), sizeof(float));
+    float *gi = malloc(3 * d * sizeof(float)), *gh = malloc(3 * d * sizeof(float));
+    float *p1 = calloc(PAD16(width), sizeof(float)), *p2 = calloc(PAD16(width), sizeof(float));
+    memcpy(h, r->h0, d * sizeof(float));
+    memcpy(z, r->z0, dz * sizeof(float));
+    for (int t = 0; t < r->steps; t++) {
+        memcpy(gi, r->gates + (size_t)t * 3 * d, 3 * d * sizeof(float));
+        gemv(&net->gru_z, z, gi, 1);
+        gemv(&net->gru_hh, h, gh, 0);
+        for (int j = 0; j < d; j++) {
+            float reset = sigmoid(gi[j] + gh[j]), update = sigmoid(gi[d + j] + gh[d + j]);
+            float candidate = tanhf(gi[2 * d + j] + reset * gh[2 * d + j]);
+            h[j] = candidate + update * (h[j] - candidate);
+        }
+        gemv(&net->prior[0], h, p1, 0);
+        elu(p1, width);
+        gemv(&net->prior[1], p1, p2, 0);
+        elu(p2, width);
+        gemv(&net->prior[2], p2, z, 0);
+        memcpy(r->h_out + (size_t)t * d, h, d * sizeof(float));
+        memcpy(r->z_out + (size_t)t * dz, z, dz * sizeof(float));
+        atomic_store_explicit(&r->ready, t + 1, memory_order_release);
+    }
+    free(h), free(z), free(gi), free(gh), free(p1), free(p2);
+}
+
+static void wait_for(Rollout *r, int steps) {
+    for (int spins = 0; atomic_load_explicit(&r->ready, memory_order_acquire) < steps; spins++) {
+        if (spins > 2000) sched_yield();
+#if defined(__x86_64__)
+        else __builtin_ia32_pause();
+#endif
+    }
+}
+
+static void state_chain(Rollout *r) {
+    const StateNet *net = r->state;
+    const LatentNet *latent = r->latent;
+    const int n = net->n_points, dim = 3 * n, width = net->encoder.n_out, hidden = net->pre_h.n_out;
+    float *s = calloc(PAD16(dim), sizeof(float)), *e1 = calloc(PAD16(width), sizeof(float));
+    float *x1 = calloc(PAD16(hidden), sizeof(float)), *x2 = calloc(PAD16(hidden), sizeof(float));
+    float *hz = calloc(PAD16(latent->d_rnn) + PAD16(latent->d_z), sizeof(float));
+    float *coeff = calloc(PAD16(net->out.n_out), sizeof(float)), *delta = malloc(dim * sizeof(float));
+    float *offsets = malloc(dim * sizeof(float));
+    float *h = hz, *z = hz + PAD16(latent->d_rnn);
+    memcpy(s, r->s0, dim * sizeof(float));
+    for (int t = 0; t < r->steps; t++) {
+        const float *action = r->actions + 3 * t;
+        const int held = (int)action[0]; /* checked by rssm_rollout */
+        /* the embedding does not need the latent: computed before waiting for it */
+        gemv(&net->encoder, s, e1, 0);
+        elu(e1, width);
+        wait_for(r, t + 1);
+        memcpy(h, r->h_out + (size_t)t * latent->d_rnn, latent->d_rnn * sizeof(float));
+        memcpy(z, r->z_out + (size_t)t * latent->d_z, latent->d_z * sizeof(float));
+        gemv(&net->pre_h, h, x1, 0);
+        gemv(&net->pre_z, z, x1, 1);
+        gemv(&net->folded, e1, x1, 1);
+        elu(x1, hidden);
+        gemv(&net->hidden[0], x1, x2, 0);
+        elu(x2, hidden);
+        gemv(&net->hidden[1], x2, x1, 0);
+        elu(x1, hidden);
+        gemv(&net->out, x1, coeff, 0);
+        if (net->modes) {
+            const int k_modes = net->n_modes;
+            for (int i = 0; i < n; i++)
+                for (int j = 0; j < 3; j++) {
+                    float sum = 0.0f;
+                    for (int k = 0; k < k_modes; k++) sum += net->modes[i * k_modes + k] * coeff[3 * k + j];
+                    delta[3 * i + j] = sum;
+                }
+        } else {
+            memcpy(delta, coeff, dim * sizeof(float));
+        }
+        const float shift[3] = {action[1], action[2], 0.0f};
+        float anchor[3], at_held[3];
+        for (int j = 0; j < 3; j++) anchor[j] = s[3 * held + j] + shift[j], at_held[j] = delta[3 * held + j];
+        if (net->grasp_width > 0.0f)
+            for (int i = 0; i < n; i++) {
+                float offset = (float)(i - held) / net->grasp_width;
+                float bump = expf(-0.5f * offset * offset);
+                for (int j = 0; j < 3; j++) delta[3 * i + j] += bump * (shift[j] - at_held[j]);
+            }
+        /* project onto the rope: keep link directions, set their length, rebuild from the held point */
+        for (int j = 0; j < 3; j++) offsets[j] = 0.0f;
+        for (int i = 1; i < n; i++) {
+            float link[3], norm = 0.0f;
+            for (int j = 0; j < 3; j++) {
+                link[j] = (s[3 * i + j] + delta[3 * i + j]) - (s[3 * (i - 1) + j] + delta[3 * (i - 1) + j]);
+                norm += link[j] * link[j];
+            }
+            norm = fmaxf(sqrtf(norm), 1e-6f * net->link);
+            for (int j = 0; j < 3; j++) offsets[3 * i + j] = offsets[3 * (i - 1) + j] + net->link * link[j] / norm;
+        }
+        for (int j = 0; j < 3; j++) at_held[j] = offsets[3 * held + j];
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < 3; j++) s[3 * i + j] = offsets[3 * i + j] - at_held[j] + anchor[j];
+        memcpy(r->states_out + (size_t)t * dim, s, dim * sizeof(float));
+    }
+    free(s), free(e1), free(x1), free(x2), free(hz), free(coeff), free(delta), free(offsets);
+}
+
+static void *state_thread(void *arg) {
+    state_chain((Rollout *)arg);
+    return NULL;
+}
+
+static void *gates_thread(void *arg) {
+    Rollout *r = arg;
+    const int rows = r->action->folded.n_out;
+    action_gates(r->action, r->steps, r->actions, r->hidden, r->gates, rows / 2, rows);
+    return NULL;
+}
+
+/* One batch-1 rollout: gates of all actions (rows split over two threads), then the chains.
+ * Returns 0, or 1 for an action whose segment is off the rope (nothing computed). */
+int rssm_rollout(const ActionNet *action, const LatentNet *latent, const StateNet *state, int steps,
+                 const float *actions, const float *h0, const float *z0, const float *s0, float *h_out,
+                 float *z_out, float *states_out, int threads) {
+    for (int t = 0; t < steps; t++)
+        if (!(actions[3 * t] >= 0.0f) || (int)actions[3 * t] >= action->n_segments) return 1;
+    const int d_action = action->folded.n_in, ld = PAD16(d_action), rows = action->folded.n_out;
+    float *hidden = calloc((size_t)steps * ld, sizeof(float)), *gates = malloc((size_t)steps * rows * sizeof(float));
+    float displacement[16] = {0.0f};
+    for (int t = 0; t < steps; t++) {
+        displacement[0] = actions[3 * t + 1], displacement[1] = actions[3 * t + 2];
+        gemv(&action->hidden, displacement, hidden + (size_t)t * ld, 0);
+        elu(hidden + (size_t)t * ld, d_action);
+    }
+    Rollout r = {action, latent, state, steps, actions, hidden, gates, h_out, z_out, states_out, h0, z0, s0, 0};
+    pthread_t worker;
+    if (threads > 1 && pthread_create(&worker, NULL, gates_thread, &r) == 0) {
+        action_gates(action, steps, actions, hidden, gates, 0, rows / 2);
+        pthread_join(worker, NULL);
+    } else {
+        action_gates(action, steps, actions, hidden, gates, 0, rows);
+    }
+    if (state && threads > 1 && pthread_create(&worker, NULL, state_thread, &r) == 0) {
+        latent_chain(&r);
+        pthread_join(worker, NULL);
+    } else {
+        latent_chain(&r);
+        if (state) state_chain(&r);
+    }
+    free(hidden), free(gates);
+    return 0;
+}
+
+/* sizes of the structs, so the Python side can check its ctypes mirrors */
+int rssm_sizeof_action(void) { return (int)sizeof(ActionNet); }
+int rssm_sizeof_latent(void) { return (int)sizeof(LatentNet); }
+int rssm_sizeof_state(void) { return (int)sizeof(StateNet); }
