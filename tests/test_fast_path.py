@@ -133,3 +133,17 @@ def test_a_segment_off_the_rope_is_refused(shipped, short_trajectory):
 def test_an_unknown_path_is_refused(shipped):
     with pytest.raises(ValueError, match="path must be one of eager, fast"):
         shipped.forecaster("turbo")
+
+
+def test_a_failing_compiler_leaves_large_batches_on_the_eager_step(monkeypatch, shipped, short_trajectory, caplog):
+    import torch._inductor.config as inductor
+
+    monkeypatch.setattr(inductor.cpp, "cxx", ("/no-such-c++",))
+    torch._dynamo.reset()
+    points, actions, plans = warm_up_and_plans(short_trajectory, fast.BF16_MIN_BATCH, 4)
+    batch_points, batch_actions = points.expand(len(plans), -1, -1, -1), actions.expand(len(plans), -1, -1)
+    quick = shipped.forecaster("fast")
+    forecast = quick.predict(batch_points, batch_actions, plans)
+    assert "torch.compile failed" in caplog.text and not quick._fast.compile
+    reference = shipped.forecaster().predict(batch_points, batch_actions, plans)
+    assert rmse_per_step(forecast, reference).max() <= TOLERANCE_M

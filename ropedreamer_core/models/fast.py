@@ -7,10 +7,11 @@ all). What each family gets was chosen by measurement (``ropedreamer bench-model
 - **RSSMs at batch 1** (a forecast for one plan): the whole rollout in one call of the native
   kernel (``rssm_kernel.c``: fp16 weights, fp32 arithmetic, no Python per step; RopeDreamer-Res
   runs its latent and state chains on two threads). Without a C compiler: the batched path.
-- **RSSMs batched** (many plans): PyTorch with RopeDreamer-Res's decoder folded (its first layer
-  times the state encoder's last linear layer, one matrix where there were two) and its first
-  layer applied to every step's latent in one product; bf16 matmuls on AMX or CUDA for batches
-  of at least :data:`BF16_MIN_BATCH`, with the rope geometry kept in fp32.
+- **RSSMs batched** (many plans): PyTorch with the action encoder and RopeDreamer-Res's decoder
+  folded (a linear layer times the next one, one matrix where there were two); for batches of at
+  least :data:`BF16_MIN_BATCH` each step is compiled (``torch.compile``, frozen weights) with bf16
+  matmuls on AMX or CUDA, the rope geometry kept in fp32. The first batch of a new size compiles
+  (:meth:`Forecaster.warm_up` does it at start-up); without a working compiler it runs eager.
 - **One-step baselines**: IN-BiLSTM's own rollout under bf16 autocast on AMX/CUDA; GA-Net's in
   fp32 (bf16 measured no faster and less accurate; nothing faster found yet).
 
@@ -21,6 +22,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
+import logging
 from typing import NamedTuple
 
 import torch
@@ -36,6 +39,7 @@ BF16_MIN_BATCH = 64
 cast costs more than it saves."""
 
 
+@functools.lru_cache(maxsize=None)
 def cpu_has_amx_bf16() -> bool:
     """True when the CPU advertises AMX bf16 tiles (``amx_bf16`` in /proc/cpuinfo)."""
     try:
@@ -50,8 +54,8 @@ def fast_dtype(device: torch.device) -> torch.dtype:
     return torch.bfloat16 if device.type == "cuda" or cpu_has_amx_bf16() else torch.float32
 
 
-def _autocast(device: torch.device, batch: int):
-    dtype = fast_dtype(device)
+def _autocast(dtype: torch.dtype, device: torch.device, batch: int):
+    """bf16 autocast for batches of at least :data:`BF16_MIN_BATCH` when ``dtype`` is bf16."""
     if batch < BF16_MIN_BATCH or dtype == torch.float32:
         return contextlib.nullcontext()
     return torch.autocast(device_type=device.type, dtype=dtype)
@@ -136,15 +140,19 @@ class _Weights:
 class RSSMFastPath:
     """Fast rollouts of an :class:`RSSM` or :class:`ResidualRSSM` (see the module docstring).
 
-    ``native=False`` skips the kernel (the PyTorch path at every batch size); ``threads`` is the
-    kernel's thread count (default ``torch.get_num_threads()``).
+    ``native_kernel=False`` skips the kernel (the PyTorch path at every batch size); ``threads`` is
+    the kernel's thread count (default ``torch.get_num_threads()``); ``compile=False`` keeps large
+    batches out of ``torch.compile``.
     """
 
-    def __init__(self, model: RSSM, native_kernel: bool = True, threads: int | None = None):
+    def __init__(self, model: RSSM, native_kernel: bool = True, threads: int | None = None, compile: bool = True):
         self.model = model.eval()
+        self.compile = compile
+        self._compiled = None
         self.residual = isinstance(model, ResidualRSSM)
         self.threads = threads or torch.get_num_threads()
         device = next(model.parameters()).device
+        self.dtype = fast_dtype(device)
         with torch.no_grad():
             self.actions = _fold_actions(model)
             self.folded = _fold(model) if self.residual else None
@@ -203,30 +211,54 @@ class RSSMFastPath:
     @torch.no_grad()
     def rollout(self, start: Latent | ResidualLatent, actions: torch.Tensor, steps: list[int] | None = None):
         """The model's ``rollout(start, actions)`` ``(B, H, D)``, at ``steps`` only when given."""
-        if actions.shape[0] == 1 and self.library is not None:
+        batch = actions.shape[0]
+        if batch == 1 and self.library is not None:
             return self._native(start, actions, steps)
-        with _autocast(actions.device, actions.shape[0]):
-            if not self.residual:
-                imagined = self._imagine(start, actions)
-                return self.model.decode_pred(_select(imagined.h, steps), _select(imagined.z, steps)).float()
-            return _select(self._residual(start, actions), steps)
-
-    def _imagine(self, start: Latent | ResidualLatent, actions: torch.Tensor) -> Latent:
-        """:meth:`RSSM.imagine` with the folded action gates."""
-        return self.model.imagine(start, actions, _gates(self.actions, actions))
-
-    def _residual(self, start: ResidualLatent, actions: torch.Tensor) -> torch.Tensor:
-        model, f = self.model, self.folded
-        imagined = self._imagine(start, actions)
-        pre = F.linear(torch.cat([imagined.h, imagined.z], dim=-1), f.pre_weight, f.pre_bias)
-        state, states = start.state, []
+        step = self._compiled_step if batch >= BF16_MIN_BATCH and self.compile else self._step
+        # contiguous inputs: a compiled step is specialised on strides, which slices would vary
+        h, z = start.h.contiguous(), start.z.contiguous()
+        state = start.state.contiguous() if self.residual else None
+        moves = actions.transpose(0, 1).contiguous()  # (H, B, 3): each step's moves contiguous
+        hs, zs, states = [], [], []
         for t in range(actions.shape[1]):
-            hidden = F.elu(pre[:, t] + F.linear(F.elu(f.encoder(state)), f.folded))
-            change = f.rest(hidden).float()
-            with torch.autocast(actions.device.type, enabled=False):  # the rope geometry in fp32
-                state = model.place(change, state, actions[:, t])
+            h, z, state = step(h, z, state, moves[t])
+            hs.append(h)
+            zs.append(z)
             states.append(state)
-        return torch.stack(states, dim=1)
+        if self.residual:
+            return _select(torch.stack(states, dim=1), steps)
+        with _autocast(self.dtype, actions.device, batch):
+            hs, zs = _select(torch.stack(hs, dim=1), steps), _select(torch.stack(zs, dim=1), steps)
+            return self.model.decode_pred(hs, zs).float()
+
+    def _step(self, h: torch.Tensor, z: torch.Tensor, state: torch.Tensor | None, moves: torch.Tensor):
+        """One batched step from ``h (B, d_rnn)``, ``z (B, d_z)``, the rope ``state (B, 3 L)``
+        (RopeDreamer-Res; ``None`` for the RSSM) and ``moves (B, 3)``: the next ``h, z, state``.
+
+        Matmuls in bf16 for large batches (:func:`_autocast`); h, z and the rope geometry in fp32.
+        """
+        model = self.model
+        with _autocast(self.dtype, moves.device, moves.shape[0]):
+            h = model.transition(Latent(h, z), _gates(self.actions, moves)).float()
+            z = model.prior(h).mean.float()
+            if state is None:
+                return h, z, None
+            f = self.folded
+            pre = F.linear(torch.cat([h, z], dim=-1), f.pre_weight, f.pre_bias)
+            change = f.rest(F.elu(pre + F.linear(F.elu(f.encoder(state)), f.folded))).float()
+        return h, z, model.place(change, state, moves)
+
+    def _compiled_step(self, *args):
+        """:meth:`_step` through ``torch.compile`` (inductor, frozen weights; one compilation per
+        batch size, ~6 s on 2 cores for RopeDreamer-Res S); :meth:`_step` itself when compiling fails."""
+        if self._compiled is None:
+            self._compiled = torch.compile(self._step, dynamic=False, options={"freezing": True})
+        try:
+            return self._compiled(*args)
+        except Exception as error:  # noqa: BLE001 - any compiler failure: the same step, uncompiled
+            logging.getLogger(__name__).warning("torch.compile failed (%s); batched rollouts run eager", error)
+            self.compile = False
+            return self._step(*args)
 
     def _native(self, start, actions: torch.Tensor, steps: list[int] | None) -> torch.Tensor:
         c, (action_net, latent, state) = self.model.config, self._structs

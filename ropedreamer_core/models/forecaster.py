@@ -53,18 +53,20 @@ class Forecaster:
         self.path = path
         self._fast = fast_path(self.model) if path == "fast" else None
         if self._fast is not None:
-            self._warm_up()
+            self.warm_up()
 
     @property
     def description(self) -> str:
         """The path forecasts take, in words (for logs)."""
         return "eager PyTorch (fp32)" if self._fast is None else self._fast.description
 
-    def _warm_up(self) -> None:
-        straight = torch.zeros(1, 2, self.n_segments, 3, device=self.device)
+    def warm_up(self, batch: int = 1) -> None:
+        """Run one forecast of ``batch`` plans, so that the first real one of that size does not
+        pay for start-up work (the fast path compiles each new large batch size once)."""
+        straight = torch.zeros(batch, 2, self.n_segments, 3, device=self.device)
         straight[..., 0] = torch.arange(self.n_segments, device=self.device) * self.link_length_m
-        still = torch.zeros(1, 1, 3, device=self.device)
-        self.predict(straight, still, still.expand(1, 2, 3))
+        still = torch.zeros(batch, 1, 3, device=self.device)
+        self.predict(straight, still, still.expand(batch, 2, 3))
 
     @torch.no_grad()
     def observe(self, points, actions) -> Belief:

@@ -187,12 +187,11 @@ class RSSM(nn.Module):
             Gaussian(stack([p.mean for p in posteriors]), stack([p.std for p in posteriors])),
         )
 
-    def imagine(self, start: Latent, actions: torch.Tensor, gates: torch.Tensor | None = None) -> Latent:
+    def imagine(self, start: Latent, actions: torch.Tensor) -> Latent:
         """Open-loop rollout of ``actions (B, H, 3)`` from ``start``; returns ``h, z (B, H, ...)``
-        for steps t+1..t+H (z = prior mean). ``gates`` are the actions' :meth:`action_gates`
-        when the caller has them already."""
-        latent = Latent(start.h, start.z)
-        gates = self.action_gates(actions) if gates is None else gates
+        for steps t+1..t+H (z = prior mean)."""
+        latent = start
+        gates = self.action_gates(actions)
         hs, zs = [], []
         for t in range(actions.shape[1]):
             h = self.transition(latent, gates[:, t])
