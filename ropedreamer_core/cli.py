@@ -214,34 +214,20 @@ def _cmd_params(args: argparse.Namespace) -> None:
 def _cmd_bench_model(args: argparse.Namespace) -> None:
     import torch
 
-    from ropedreamer_core.models.bench import benchmark_model
-    from ropedreamer_core.models.fast import fast_dtype
+    from ropedreamer_core.models.bench import benchmark_model, machine_limits, markdown_rows, with_floors
     from ropedreamer_core.sim.bench import machine_description
-    from ropedreamer_core.training.trainer import choose_device
 
-    device = choose_device(args.device)
-    dtype = {"auto": fast_dtype(device), "float32": torch.float32, "bfloat16": torch.bfloat16}[args.dtype]
+    limits = machine_limits()
     print(
-        f"machine: {machine_description()}; device {device}, "
-        f"{str(dtype).replace('torch.', '')}, {torch.get_num_threads()} threads"
+        f"machine: {machine_description()}; {torch.get_num_threads()} threads; matmul peak "
+        f"{limits['matmul_gflops_fp32']:.0f} GFLOP/s fp32, {limits['matmul_gflops_bf16']:.0f} bf16; "
+        f"matrix-vector {limits['gemv_gbs_1thread']:.0f} GB/s on 1 thread, {limits['gemv_gbs_all']:.0f} on all"
     )
-    rows = []
-    print(
-        "| model | parameters | step ms (batch 1, median) | 1024x10 rollout ms: latent only | "
-        "+ decoded states | + rope points | train windows/s (batch 32 x 24) |"
-    )
-    print("|---|---|---|---|---|---|---|")
-    for name in args.models:
-        r = benchmark_model(name, device, dtype, step_repeats=args.repeats, train_batches=0 if args.no_train else 3)
-        rows.append({"model": name, **r})
-        cell = lambda key, digits: f"{r[key]:.{digits}f}" if key in r else "-"  # noqa: E731
-        print(
-            f"| {name} | {r['parameters'] / 1e6:.2f}M | {r['step_ms_batch1']:.2f} | "
-            f"{cell('rollout_latent_ms', 1)} | {r['rollout_ms']:.1f} | "
-            f"{r['rollout_points_ms']:.1f} | {cell('train_windows_per_s', 1)} |"
-        )
+    jobs = [(name, None) for name in args.models] + [(None, path) for path in args.checkpoint]
+    results = [with_floors(benchmark_model(name, path, args.repeats), limits) for name, path in jobs]
+    print("\n".join(markdown_rows(results)))
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+        Path(args.json).write_text(json.dumps({"limits": limits, "models": results}, indent=1) + "\n")
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
@@ -492,17 +478,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
     p.set_defaults(func=_cmd_params)
 
-    p = sub.add_parser("bench-model", help="inference latency, batched rollout and training speed per model size")
-    p.add_argument("--models", nargs="+", default=["rssm-s", "rssm-m", "rssm-l"], choices=MODEL_NAMES, metavar="MODEL")
-    p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
-    p.add_argument(
-        "--dtype",
-        choices=("auto", "float32", "bfloat16"),
-        default="auto",
-        help="auto: bf16 on CUDA or AMX CPUs, else float32",
+    p = sub.add_parser(
+        "bench-model", help="forecast speed, eager vs the fast path, against the machine's matmul and memory limits"
     )
-    p.add_argument("--repeats", type=_positive_int, default=200, help="timed batch-1 steps (default 200)")
-    p.add_argument("--no-train", action="store_true", help="skip the training-speed column")
+    p.add_argument(
+        "--models",
+        nargs="*",
+        default=["rssm-res-s", "rssm-s", "ganet-s", "inbilstm-s"],
+        choices=MODEL_NAMES,
+        metavar="MODEL",
+        help="freshly initialised models to time (default: the S models)",
+    )
+    p.add_argument("--checkpoint", action="append", default=[], help="also time this checkpoint through the Forecaster")
+    p.add_argument("--repeats", type=_positive_int, default=20, help="timed forecasts per figure (default 20)")
     p.add_argument("--json", help="also write the figures to this JSON file")
     p.set_defaults(func=_cmd_bench_model)
 

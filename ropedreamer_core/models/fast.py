@@ -159,6 +159,7 @@ class RSSMFastPath:
             self.library = native.load() if native_kernel and device.type == "cpu" else None
             if self.library is not None:
                 self._structs = self._native_structs()
+                self._gate_weight = self.actions.folded.to(self.dtype)
 
     @property
     def description(self) -> str:
@@ -168,15 +169,9 @@ class RSSMFastPath:
         chains = f"two chains on {min(self.threads, 2)} threads" if self.residual else "one thread"
         return f"native fp16 kernel ({chains})"
 
-    def _native_structs(self) -> tuple[native.ActionNet, native.LatentNet, native.StateNet | None]:
+    def _native_structs(self) -> tuple[native.LatentNet, native.StateNet | None]:
         model, c, w = self.model, self.model.config, _Weights()
         self._weights = w
-        actions = native.ActionNet(
-            c.n_segments,
-            w.floats(self.actions.table),
-            w.linear(self.actions.hidden.weight, self.actions.hidden.bias),
-            w.linear(self.actions.folded),
-        )
         prior = [model.prior_net[0], model.prior_net[2], model.prior_net[4]]
         latent = native.LatentNet(
             c.d_rnn,
@@ -190,7 +185,7 @@ class RSSMFastPath:
             ),
         )
         if not self.residual:
-            return actions, latent, None
+            return latent, None
         f = self.folded
         rest = f.rest
         state = native.StateNet(
@@ -206,7 +201,7 @@ class RSSMFastPath:
             w.linear(rest[4].weight, rest[4].bias),
             w.floats(model.modes) if model.modes is not None else None,
         )
-        return actions, latent, state
+        return latent, state
 
     @torch.no_grad()
     def rollout(self, start: Latent | ResidualLatent, actions: torch.Tensor, steps: list[int] | None = None):
@@ -261,27 +256,46 @@ class RSSMFastPath:
             return self._step(*args)
 
     def _native(self, start, actions: torch.Tensor, steps: list[int] | None) -> torch.Tensor:
-        c, (action_net, latent, state) = self.model.config, self._structs
+        c, (latent, state) = self.model.config, self._structs
         horizon = actions.shape[1]
         moves = actions[0].float().contiguous()
+        segments = moves[:, 0]
+        if not bool(((segments >= 0) & (segments < c.n_segments)).all()):
+            raise ValueError(f"an action holds a segment outside 0..{c.n_segments - 1}")
+        with _single_thread():  # a pool thread spinning after this product would slow the kernel's second thread
+            gates = self._plan_gates(moves)
         h0, z0 = start.h[0].float().contiguous(), start.z[0].float().contiguous()
         s0 = start.state[0].float().contiguous() if self.residual else None
         hs, zs = torch.empty(horizon, c.d_rnn), torch.empty(horizon, c.d_z)
         states = torch.empty(horizon, c.state_dim) if self.residual else None
         pointer = lambda t: None if t is None else t.data_ptr()  # noqa: E731
-        status = self.library.rssm_rollout(
-            ctypes.byref(action_net),
+        self.library.rssm_rollout(
             ctypes.byref(latent),
             ctypes.byref(state) if state is not None else None,
             horizon,
-            *map(pointer, (moves, h0, z0, s0, hs, zs, states)),
+            *map(pointer, (moves, gates, h0, z0, s0, hs, zs, states)),
             self.threads,
         )
-        if status == 1:
-            raise ValueError(f"an action holds a segment outside 0..{c.n_segments - 1}")
         if self.residual:
             return _select(states[None], steps)
         return self.model.decode_pred(_select(hs[None], steps), _select(zs[None], steps))
+
+    def _plan_gates(self, moves: torch.Tensor) -> torch.Tensor:
+        """The GRU input gates ``(H, 3 d_rnn)`` of a whole plan ``moves (H, 3)``, one product
+        (bf16 where the hardware has fast bf16, as at every batch size of this path)."""
+        hidden = F.elu(self.actions.hidden(moves[:, 1:]))
+        product = F.linear(hidden.to(self._gate_weight.dtype), self._gate_weight).float()
+        return (self.actions.table[moves[:, 0].long()] + product).contiguous()
+
+
+@contextlib.contextmanager
+def _single_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 class OneStepFastPath:

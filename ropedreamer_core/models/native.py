@@ -32,12 +32,6 @@ class Linear(ctypes.Structure):
     _fields_ = [("w", ctypes.c_void_p), ("b", ctypes.c_void_p), ("n_out", ctypes.c_int), ("n_in", ctypes.c_int)]
 
 
-class ActionNet(ctypes.Structure):
-    """``ActionNet`` of rssm_kernel.c: the actions' GRU input gates, folded."""
-
-    _fields_ = [("n_segments", ctypes.c_int), ("table", ctypes.c_void_p), ("hidden", Linear), ("folded", Linear)]
-
-
 class LatentNet(ctypes.Structure):
     """``LatentNet`` of rssm_kernel.c: the GRU and the prior mean."""
 
@@ -121,11 +115,11 @@ def load() -> ctypes.CDLL | None:
     except (OSError, subprocess.SubprocessError) as error:
         _REASON[:] = [f"native kernel unavailable ({error}); using PyTorch"]
         return None
-    library.rssm_rollout.restype = ctypes.c_int
-    structs = [ctypes.POINTER(ActionNet), ctypes.POINTER(LatentNet), ctypes.POINTER(StateNet)]
-    library.rssm_rollout.argtypes = structs + [ctypes.c_int] + [ctypes.c_void_p] * 7 + [ctypes.c_int]
-    sizes = (library.rssm_sizeof_action(), library.rssm_sizeof_latent(), library.rssm_sizeof_state())
-    for struct, size in zip((ActionNet, LatentNet, StateNet), sizes):
+    library.rssm_rollout.restype = None
+    structs = [ctypes.POINTER(LatentNet), ctypes.POINTER(StateNet)]
+    library.rssm_rollout.argtypes = structs + [ctypes.c_int] + [ctypes.c_void_p] * 8 + [ctypes.c_int]
+    sizes = (library.rssm_sizeof_latent(), library.rssm_sizeof_state())
+    for struct, size in zip((LatentNet, StateNet), sizes):
         if ctypes.sizeof(struct) != size:
             raise RuntimeError(f"{struct.__name__}: ctypes mirror is {ctypes.sizeof(struct)} bytes, C has {size}")
     _REASON.clear()

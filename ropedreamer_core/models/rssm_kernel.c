@@ -2,7 +2,8 @@
  *
  * At batch 1 a forecast step is a chain of matrix-vector products whose weights come from cache,
  * so its cost is bytes of weights read plus per-op overhead. Here the whole rollout runs without
- * returning to Python, the weights are stored as IEEE half floats (fp32 accumulation, fp32
+ * returning to Python (the actions' GRU input gates, one matrix product over the plan, come from
+ * the caller), the weights are stored as IEEE half floats (fp32 accumulation, fp32
  * activations: half the bytes of fp32), and RopeDreamer-Res runs its two chains on two threads:
  *
  *   latent chain (main thread):  h_{t+1} = GRU(h_t, z_t, a_t),  z_{t+1} = prior mean(h_{t+1})
@@ -105,44 +106,6 @@ static void elu(float *x, int n) {
 
 static float sigmoid(float x) { return 1.0f / (1.0f + expf(-x)); }
 
-/* ------------------------------------------------------------------ the action gates */
-typedef struct {
-    int n_segments;
-    const float *table; /* (n_segments, 3 d_rnn): segment embedding through the GRU input weights, all biases */
-    Linear hidden;      /* the displacement encoder's first layer (2 inputs) */
-    Linear folded;      /* (3 d_rnn, d_action): GRU input weights (action part) @ the encoder's last layer */
-} ActionNet;
-
-/* gates[t][o] for rows o in [row0, row1) of every step; four steps share each load of a weight row */
-static void action_gates(const ActionNet *net, int steps, const float *actions, const float *hidden, float *gates,
-                         int row0, int row1) {
-    const int ld = PAD16(net->folded.n_in), width = net->folded.n_out;
-    for (int t0 = 0; t0 < steps; t0 += 4) {
-        const int block = steps - t0 < 4 ? steps - t0 : 4;
-        for (int o = row0; o < row1; o++) {
-            const half_t *row = net->folded.w + (size_t)o * ld;
-            float sums[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-#if defined(__AVX512F__)
-            __m512 acc[4] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};
-            for (int i = 0; i < ld; i += 16) {
-                const __m512 w = _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + i)));
-                for (int k = 0; k < block; k++)
-                    acc[k] = _mm512_fmadd_ps(w, _mm512_loadu_ps(hidden + (size_t)(t0 + k) * ld + i), acc[k]);
-            }
-            for (int k = 0; k < block; k++) sums[k] = _mm512_reduce_add_ps(acc[k]);
-#else
-            for (int k = 0; k < block; k++)
-                for (int i = 0; i < net->folded.n_in; i++)
-                    sums[k] += half_to_float(row[i]) * hidden[(size_t)(t0 + k) * ld + i];
-#endif
-            for (int k = 0; k < block; k++) {
-                const int segment = (int)actions[3 * (t0 + k)];
-                gates[(size_t)(t0 + k) * width + o] = net->table[(size_t)segment * width + o] + sums[k];
-            }
-        }
-    }
-}
-
 /* ------------------------------------------------------------------ the latent chain */
 typedef struct {
     int d_rnn, d_z;
@@ -164,13 +127,11 @@ typedef struct {
 } StateNet;
 
 typedef struct {
-    const ActionNet *action;
     const LatentNet *latent;
     const StateNet *state; /* NULL: latent chain only (the paper's RSSM) */
     int steps;
     const float *actions; /* (steps, 3): segment, dx, dy (normalised) */
-    float *hidden;        /* (steps, PAD16(d_action)): the displacement encoder's hidden layer */
-    float *gates;         /* (steps, 3 d_rnn): the actions' GRU input gates incl. bias_ih */
+    const float *gates;   /* (steps, 3 d_rnn): the actions' GRU input gates incl. bias_ih */
     float *h_out, *z_out; /* (steps, d_rnn), (steps, d_z) */
     float *states_out;    /* (steps, 3 L), with state */
     const float *h0, *z0, *s0;
@@ -288,36 +249,13 @@ static void *state_thread(void *arg) {
     return NULL;
 }
 
-static void *gates_thread(void *arg) {
-    Rollout *r = arg;
-    const int rows = r->action->folded.n_out;
-    action_gates(r->action, r->steps, r->actions, r->hidden, r->gates, rows / 2, rows);
-    return NULL;
-}
-
-/* One batch-1 rollout: gates of all actions (rows split over two threads), then the chains.
- * Returns 0, or 1 for an action whose segment is off the rope (nothing computed). */
-int rssm_rollout(const ActionNet *action, const LatentNet *latent, const StateNet *state, int steps,
-                 const float *actions, const float *h0, const float *z0, const float *s0, float *h_out,
+/* One batch-1 rollout from the actions' GRU input gates (a matrix product over the whole plan,
+ * computed by the caller, who also checks that every action's segment is on the rope). */
+void rssm_rollout(const LatentNet *latent, const StateNet *state, int steps, const float *actions,
+                 const float *gates, const float *h0, const float *z0, const float *s0, float *h_out,
                  float *z_out, float *states_out, int threads) {
-    for (int t = 0; t < steps; t++)
-        if (!(actions[3 * t] >= 0.0f) || (int)actions[3 * t] >= action->n_segments) return 1;
-    const int d_action = action->folded.n_in, ld = PAD16(d_action), rows = action->folded.n_out;
-    float *hidden = calloc((size_t)steps * ld, sizeof(float)), *gates = malloc((size_t)steps * rows * sizeof(float));
-    float displacement[16] = {0.0f};
-    for (int t = 0; t < steps; t++) {
-        displacement[0] = actions[3 * t + 1], displacement[1] = actions[3 * t + 2];
-        gemv(&action->hidden, displacement, hidden + (size_t)t * ld, 0);
-        elu(hidden + (size_t)t * ld, d_action);
-    }
-    Rollout r = {action, latent, state, steps, actions, hidden, gates, h_out, z_out, states_out, h0, z0, s0, 0};
+    Rollout r = {latent, state, steps, actions, gates, h_out, z_out, states_out, h0, z0, s0, 0};
     pthread_t worker;
-    if (threads > 1 && pthread_create(&worker, NULL, gates_thread, &r) == 0) {
-        action_gates(action, steps, actions, hidden, gates, 0, rows / 2);
-        pthread_join(worker, NULL);
-    } else {
-        action_gates(action, steps, actions, hidden, gates, 0, rows);
-    }
     if (state && threads > 1 && pthread_create(&worker, NULL, state_thread, &r) == 0) {
         latent_chain(&r);
         pthread_join(worker, NULL);
@@ -325,11 +263,8 @@ int rssm_rollout(const ActionNet *action, const LatentNet *latent, const StateNe
         latent_chain(&r);
         if (state) state_chain(&r);
     }
-    free(hidden), free(gates);
-    return 0;
 }
 
 /* sizes of the structs, so the Python side can check its ctypes mirrors */
-int rssm_sizeof_action(void) { return (int)sizeof(ActionNet); }
 int rssm_sizeof_latent(void) { return (int)sizeof(LatentNet); }
 int rssm_sizeof_state(void) { return (int)sizeof(StateNet); }

@@ -23,7 +23,8 @@ rope_predictor:
     max_plan_actions: 1000  # (runtime)
     link_tolerance: 0.1     # relative link-length error accepted in rope/state (runtime)
     stale_after_s: 5.0      # warn when the newest state is older at a plan [s] (runtime)
-    threads: 1              # torch threads for inference
+    inference: fast         # fast (native kernel, within 0.5 mm) or eager (fp32 reference)
+    threads: 2              # inference threads (the fast kernel runs two chains on 2)
     frame_id: world
 rope_recorder:
   ros__parameters:

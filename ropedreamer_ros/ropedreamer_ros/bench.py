@@ -1,12 +1,14 @@
 """``ros2 run ropedreamer_ros bench``: forecast latency, recorder throughput and load, over real DDS.
 
-Starts the installed ``predictor`` (with ``--checkpoint``) and ``recorder`` executables as their
-own processes, on loopback with the current ``ROS_DOMAIN_ID``, subscribes to the forecast
-markers (so the predictor builds them, as for RViz), then from this process:
+Starts the installed ``predictor`` (with ``--checkpoint``; its default fast inference path) and
+later the ``recorder`` as their own processes, on loopback with the current ``ROS_DOMAIN_ID``,
+then from this process:
 
 - forecast latency: publishes a rope state and ``--plans`` plans of each length in
   ``--lengths``, one at a time, and measures the time from publishing a plan to receiving its
-  forecast (raw bytes, plus decoding them to arrays with the core's CDR decoder): p50/p90/p99;
+  forecast (raw bytes, plus decoding them to arrays with the core's CDR decoder): p50/p90/p99,
+  first with nothing else running, then with the recorder recording and a subscriber to the
+  forecast markers (as RViz would be);
 - recorder throughput: publishes 70-pose PoseArray messages on ``rope/state`` at each rate of
   ``--rates`` for 2 s (reliable QoS), then counts per rate how many reached the bag;
 - load: starts the installed ``sim`` as well and publishes ``--load-hz`` plans per second of
@@ -90,15 +92,13 @@ def main() -> None:
     predictor = start_installed_node(
         "predictor", {"checkpoint": args.checkpoint, "horizon": horizon}, work / "predictor.log"
     )
-    recorder = start_installed_node("recorder", {"output_dir": str(work / "bag")}, work / "recorder.log")
-    sim = None
+    recorder = sim = None
     rclpy.init()
     node = rclpy.create_node("ropedreamer_bench")
     load_sent: dict[str, float] = {}
     load_answered: dict[str, float] = {}
     try:
         _wait_for(work / "predictor.log", "ready for ropes", predictor)
-        _wait_for(work / "recorder.log", "recording", recorder)
         received: list[float] = []
         node.create_subscription(
             MultiDOFJointTrajectory,
@@ -107,7 +107,6 @@ def main() -> None:
             10,
             raw=True,
         )
-        node.create_subscription(MarkerArray, interfaces.FORECAST_MARKERS.name, lambda b: None, 10, raw=True)
 
         def on_plan_record(data: bytes) -> None:
             identity = decode_plan_record(data)[0]
@@ -127,25 +126,41 @@ def main() -> None:
             ]
         )
         rng = np.random.default_rng(0)
-        while node.count_subscribers(interfaces.ACTION.name) < 2 or node.count_subscribers(interfaces.STATE.name) < 2:
-            rclpy.spin_once(node, timeout_sec=0.05)
+
+        def wait_for_subscribers(count: int) -> None:
+            while (
+                node.count_subscribers(interfaces.ACTION.name) < count
+                or node.count_subscribers(interfaces.STATE.name) < count
+            ):
+                rclpy.spin_once(node, timeout_sec=0.05)
+
+        def measure_latency(extras: str) -> None:
+            for length in args.lengths:
+                latencies = []
+                for plan in _plans(rng, args.plans + 5, length, held):
+                    before = len(received)
+                    sent = time.perf_counter()
+                    plan_pub.publish(encode_action_plan(plan))
+                    while len(received) == before:
+                        rclpy.spin_once(node, timeout_sec=0.01)
+                    latencies.append(1e3 * (received[-1] - sent))
+                print(
+                    f"forecast latency, {length}-action plans, {config.n_segments}-point rope, "
+                    f"{Path(args.checkpoint).name}, {extras}: {_percentiles(latencies[5:])}",
+                    flush=True,
+                )
+
+        wait_for_subscribers(1)
         while "first rope state" not in (work / "predictor.log").read_text():
             state_pub.publish(encode_pose_array(rope))
             rclpy.spin_once(node, timeout_sec=0.1)
-        for length in args.lengths:
-            latencies = []
-            for plan in _plans(rng, args.plans + 5, length, held):
-                before = len(received)
-                sent = time.perf_counter()
-                plan_pub.publish(encode_action_plan(plan))
-                while len(received) == before:
-                    rclpy.spin_once(node, timeout_sec=0.01)
-                latencies.append(1e3 * (received[-1] - sent))
-            print(
-                f"forecast latency, {length}-action plans, {config.n_segments}-point rope, "
-                f"{Path(args.checkpoint).name}, recorder and markers on: {_percentiles(latencies[5:])}",
-                flush=True,
-            )
+        measure_latency("recorder and markers off")
+        recorder = start_installed_node("recorder", {"output_dir": str(work / "bag")}, work / "recorder.log")
+        _wait_for(work / "recorder.log", "recording", recorder)
+        node.create_subscription(MarkerArray, interfaces.FORECAST_MARKERS.name, lambda b: None, 10, raw=True)
+        wait_for_subscribers(2)
+        time.sleep(1.0)  # the predictor sees the marker subscriber
+        measure_latency("recorder and markers on")
 
         data = encode_pose_array(rope)
         phases = []

@@ -42,6 +42,8 @@ class Param:
     high: float | None = None
     runtime: bool = False
     """May change while the node runs (else start-up only)."""
+    choices: tuple[str, ...] = ()
+    """The accepted values of a string parameter (empty: any string)."""
 
     def check(self, value: object) -> bool | int | float | str:
         """``value`` as this parameter's type; ``ValueError`` with the reason when it is not one."""
@@ -55,11 +57,14 @@ class Param:
                 raise ValueError(f"{self.name} must be at least {self.low:g}, got {value}")
             if self.high is not None and value > self.high:
                 raise ValueError(f"{self.name} must be at most {self.high:g}, got {value}")
+        if self.choices and value not in self.choices:
+            raise ValueError(f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}")
         return value
 
     def descriptor(self) -> ParameterDescriptor:
         kind = type(self.default)
-        text = self.description + ("" if self.runtime else " (start-up only)")
+        options = f" ({' or '.join(self.choices)})" if self.choices else ""
+        text = self.description + options + ("" if self.runtime else " (start-up only)")
         descriptor = ParameterDescriptor(name=self.name, description=text, dynamic_typing=kind is float)
         descriptor.type = _TYPES[kind].value
         if kind is int and (self.low is not None or self.high is not None):

@@ -68,7 +68,13 @@ PARAMS = [
     Param("max_plan_actions", 1000, "longest accepted plan [actions]", low=1, high=1_000_000, runtime=True),
     Param("link_tolerance", 0.1, "relative link-length error accepted in rope/state", low=0.0, high=1.0, runtime=True),
     Param("stale_after_s", 5.0, "warn when the newest state is older than this at a plan [s]", low=0.0, runtime=True),
-    Param("threads", 1, "torch threads for inference (1 is as fast at batch 1 and leaves a core)", low=1, high=256),
+    Param(
+        "inference",
+        "fast",
+        "forecast path: fast (native kernel, fp16 weights, within 0.5 mm) or eager (fp32 PyTorch reference)",
+        choices=("fast", "eager"),
+    ),
+    Param("threads", 2, "inference threads (the fast kernel runs RopeDreamer-Res's two chains on 2)", low=1, high=256),
     Param("frame_id", "world", "frame of the forecast markers"),
 ]
 
@@ -89,7 +95,8 @@ class PredictorNode(Node):
             checkpoint = load_checkpoint(path)
         except (CheckpointError, FileNotFoundError) as error:
             raise StartupError(str(error)) from None
-        self.forecaster = checkpoint.forecaster()
+        self.forecaster = checkpoint.forecaster(p["inference"])  # the fast path is built and warmed up here
+        self.get_logger().info(f"forecasts through {self.forecaster.description}")
         self.n_points = self.forecaster.n_segments
         self.history = ObservationHistory(warmup)
         self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does

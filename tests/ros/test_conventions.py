@@ -61,6 +61,7 @@ def _exit_line(node) -> str:
         ("predictor", {"horizon": 0}, "horizon must be at least 1, got 0"),
         ("predictor", {"warmup": 0}, "warmup must be at least 1, got 0"),
         ("predictor", {"threads": 0}, "threads must be at least 1, got 0"),
+        ("predictor", {"inference": "turbo"}, "inference must be one of fast, eager, got 'turbo'"),
     ],
 )
 def test_a_bad_parameter_stops_the_node_with_one_line(start_node, checkpoint, executable, params, message):  # noqa: F811
@@ -79,6 +80,7 @@ def test_parameters_are_described_changed_at_runtime_or_refused(start_node, chec
     sim.wait_for_log("waiting for plans")
     assert "unknown parameter 'state_rate' ignored (did you mean state_rate_hz?)" in sim.log()
     predictor.wait_for_log("first rope state received")
+    assert "forecasts through native fp16 kernel" in predictor.log()  # the fast path by default
     probe = Probe(ros_context)
 
     def call(service_type, name, request):
