@@ -4,13 +4,14 @@ Three measured limits of the machine: the matmul peak (a 1024^3 product, fp32 an
 threads) and the matrix-vector bandwidth (fp32 products over 24 MB of matrices, more than the L2
 caches hold, on one thread and on all). Per model:
 
-- the cost of one batch-1 forecast step: FLOPs (counted by PyTorch's FLOP counter over a
-  rollout) and the bytes of weights it reads (the parameters the eager rollout touches, fp32;
-  the fast path's own weights, fp16 in the native kernel);
+- the cost of a batch-1 forecast, from the matrix products it runs (recorded op by op): a
+  product of a single vector reads its weights once and is bound by memory (its weight bytes
+  count), a product of many rows is bound by compute (its FLOPs count); per step;
 - a 50-step batch-1 forecast and, for the RSSMs, 1,024 plans x 10 steps decoded to rope points,
   eager fp32 and the fast path side by side in one run, with their ratio;
-- each figure's floor: the larger of FLOPs / matmul peak and weight bytes / bandwidth, at the
-  precision the path computes in; "of floor" is floor / measured (1.0 would be at the limit).
+- each figure's floor: weight bytes / bandwidth + FLOPs / matmul peak, at the precision the path
+  computes in (the native kernel: its fp16 weights; bf16 products: the bf16 peak);
+  "of floor" is floor / measured (100% would be at the limit).
 
 Latency does not depend on trained weights, so models are freshly initialised unless a checkpoint
 is given (then its model is timed through the :class:`Forecaster`, the path every caller uses).
@@ -24,7 +25,6 @@ from typing import Callable
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
-from torch.utils.flop_counter import FlopCounterMode
 
 from ropedreamer_core.models.fast import RSSMFastPath, fast_dtype
 from ropedreamer_core.models.forecaster import Forecaster
@@ -69,34 +69,45 @@ def machine_limits(repeats: int = 20) -> dict[str, float]:
     return limits
 
 
-class _StorageLog(TorchDispatchMode):
-    """Records the storages every op reads."""
+_PRODUCTS = {torch.ops.aten.mm: 0, torch.ops.aten.bmm: 0, torch.ops.aten.addmm: 1, torch.ops.aten.baddbmm: 1}
+
+
+class MatmulCost(TorchDispatchMode):
+    """Records the matrix products run inside it: ``vector_bytes``, the right-hand (weight)
+    bytes of products of one row (memory-bound), and ``matrix_flops``, the FLOPs of the others."""
 
     def __init__(self):
         super().__init__()
-        self.storages: set[int] = set()
+        self.vector_bytes, self.matrix_flops = 0.0, 0.0
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        for arg in torch.utils._pytree.tree_leaves((args, kwargs or {})):
-            if isinstance(arg, torch.Tensor):
-                self.storages.add(arg.untyped_storage().data_ptr())
+        first = _PRODUCTS.get(func.overloadpacket)
+        if first is not None:
+            a, b = args[first], args[first + 1]
+            batch = a.shape[0] if a.dim() == 3 else 1
+            rows, inner, cols = a.shape[-2], a.shape[-1], b.shape[-1]
+            if rows == 1:
+                self.vector_bytes += batch * inner * cols * b.element_size()
+            else:
+                self.matrix_flops += 2.0 * batch * rows * inner * cols
         return func(*args, **(kwargs or {}))
 
 
-def step_cost(model: torch.nn.Module, start, actions: torch.Tensor) -> tuple[float, float]:
-    """FLOPs and fp32 weight bytes per step of ``model.rollout(start, actions)`` (batch 1)."""
-    steps = actions.shape[1]
-    with torch.no_grad(), FlopCounterMode(display=False) as flops:
-        model.rollout(start, actions)
-    log = _StorageLog()
-    with torch.no_grad(), log:
-        model.rollout(start, actions)
-    read = sum(p.nbytes for p in model.parameters() if p.untyped_storage().data_ptr() in log.storages)
-    return flops.get_total_flops() / steps, float(read)
+def measure_cost(fn: Callable[[], object]) -> MatmulCost:
+    """The :class:`MatmulCost` of ``fn()`` (PyTorch's fused attention fast path off, so that a
+    Transformer's products are seen one by one)."""
+    fastpath = torch.backends.mha.get_fastpath_enabled()
+    torch.backends.mha.set_fastpath_enabled(False)
+    try:
+        with torch.no_grad(), MatmulCost() as cost:
+            fn()
+    finally:
+        torch.backends.mha.set_fastpath_enabled(fastpath)
+    return cost
 
 
-def fast_weight_bytes(forecaster: Forecaster) -> float | None:
-    """Bytes of the native kernel's weight matrices (fp16), read once per batch-1 step."""
+def native_weight_bytes(forecaster: Forecaster) -> float | None:
+    """Bytes of the native kernel's weight matrices (fp16), all read at every batch-1 step."""
     path = forecaster._fast
     if isinstance(path, RSSMFastPath) and path.library is not None:
         return float(sum(t.nbytes for t in path._weights.tensors if t.dtype == torch.float16))
@@ -138,28 +149,34 @@ def benchmark_model(
         eager, fast = _fresh_forecaster(name, "eager"), _fresh_forecaster(name, "fast")
     model, c = eager.model, eager.model.config
     points, still, plan = _inputs(c.n_segments, c.link_length_m, 1, FORECAST_STEPS)
-    belief = eager.observe(points, still)
-    flops, weight_bytes = step_cost(model, belief.latent, eager.io.encode_actions(plan, belief.frame))
+    belief, fast_belief = eager.observe(points, still), fast.observe(points, still)
+    eager_cost = measure_cost(lambda: eager.forecast(belief, plan))
     result: dict[str, float | str] = {
         "model": name,
         "parameters": parameter_count(model),
         "fast_path": fast.description,
-        "step_mflops": flops / 1e6,
-        "step_weight_mb_fp32": weight_bytes / 1e6,
+        "step_mflops": eager_cost.matrix_flops / FORECAST_STEPS / 1e6,
+        "step_vector_mb": eager_cost.vector_bytes / FORECAST_STEPS / 1e6,
     }
-    fast_bytes = fast_weight_bytes(fast)
-    if fast_bytes is not None:
-        result["step_weight_mb_fast"] = fast_bytes / 1e6
-    fast_belief = fast.observe(points, still)
+    native_bytes = native_weight_bytes(fast)
+    if native_bytes is not None:  # the kernel's weights at every step, plus the plan's gates product
+        gates = fast._fast._gate_weight
+        result["fast_step_vector_mb"] = native_bytes / 1e6
+        result["fast_step_mflops"] = 2.0 * gates.numel() / 1e6
+    else:
+        fast_cost = measure_cost(lambda: fast.forecast(fast_belief, plan))
+        result["fast_step_vector_mb"] = fast_cost.vector_bytes / FORECAST_STEPS / 1e6
+        result["fast_step_mflops"] = fast_cost.matrix_flops / FORECAST_STEPS / 1e6
     result["forecast50_ms_eager"] = 1e3 * median_seconds(lambda: eager.forecast(belief, plan), repeats)
     result["forecast50_ms_fast"] = 1e3 * median_seconds(lambda: fast.forecast(fast_belief, plan), repeats)
     if batched if batched is not None else isinstance(model, RSSM):
         points, still, plans = _inputs(c.n_segments, c.link_length_m, BATCH, BATCH_STEPS)
         fast.warm_up(BATCH)
         many, many_fast = eager.observe(points, still), fast.observe(points, still)
-        with FlopCounterMode(display=False) as counter:
-            eager.forecast(many, plans)
-        result["batched_gflops"] = counter.get_total_flops() / 1e9
+        result["batched_gflops_eager"] = measure_cost(lambda: eager.forecast(many, plans)).matrix_flops / 1e9
+        fast._fast.compile = False  # the same products, seen one by one outside the compiled graph
+        result["batched_gflops_fast"] = measure_cost(lambda: fast.forecast(many_fast, plans)).matrix_flops / 1e9
+        fast._fast.compile = True
         runs = max(3, repeats // 4)
         result["batched_ms_eager"] = 1e3 * median_seconds(lambda: eager.forecast(many, plans), runs, 1)
         result["batched_ms_fast"] = 1e3 * median_seconds(lambda: fast.forecast(many_fast, plans), runs, 1)
@@ -168,40 +185,35 @@ def benchmark_model(
 
 def with_floors(result: dict, limits: dict[str, float]) -> dict:
     """``result`` plus the floor [ms] of each timed figure (module docstring)."""
-    bf16 = fast_dtype(torch.device("cpu")) == torch.bfloat16
-    peak_fast = limits["matmul_gflops_bf16" if bf16 else "matmul_gflops_fp32"]
-    bandwidth = limits["gemv_gbs_all"]
-    steps = FORECAST_STEPS
+    fp32, bandwidth = limits["matmul_gflops_fp32"], limits["gemv_gbs_all"]
+    bf16 = limits["matmul_gflops_bf16"] if fast_dtype(torch.device("cpu")) == torch.bfloat16 else fp32
+    fast_peak = fp32 if result["fast_path"].startswith("PyTorch fp32") else bf16
     floors = {
-        "forecast50_floor_ms_eager": steps
-        * max(result["step_mflops"] / limits["matmul_gflops_fp32"], result["step_weight_mb_fp32"] / bandwidth),
+        "forecast50_floor_ms_eager": FORECAST_STEPS
+        * (result["step_vector_mb"] / bandwidth + result["step_mflops"] / fp32),
+        "forecast50_floor_ms_fast": FORECAST_STEPS
+        * (result["fast_step_vector_mb"] / bandwidth + result["fast_step_mflops"] / fast_peak),
     }
-    fast_bytes = result.get("step_weight_mb_fast", result["step_weight_mb_fp32"])
-    bf16_fast = bf16 and result["fast_path"].endswith("bf16 autocast")
-    floors["forecast50_floor_ms_fast"] = steps * max(
-        result["step_mflops"] / (peak_fast if bf16_fast else limits["matmul_gflops_fp32"]), fast_bytes / bandwidth
-    )
-    if "batched_gflops" in result:
-        floors["batched_floor_ms_eager"] = 1e3 * result["batched_gflops"] / limits["matmul_gflops_fp32"]
-        floors["batched_floor_ms_fast"] = 1e3 * result["batched_gflops"] / peak_fast
+    if "batched_gflops_fast" in result:
+        floors["batched_floor_ms_eager"] = 1e3 * result["batched_gflops_eager"] / fp32
+        floors["batched_floor_ms_fast"] = 1e3 * result["batched_gflops_fast"] / bf16
     return {**result, **floors}
 
 
 def markdown_rows(results: list[dict]) -> list[str]:
     """The report as markdown lines: one table, eager and fast side by side."""
     lines = [
-        "| model | fast path | MFLOP / step | weights MB / step (fp32; fast) | 50-step forecast ms: eager | fast "
+        "| model | fast path | per step: MFLOP, vector MB (eager; fast) | 50-step forecast ms: eager | fast "
         "| fast / eager | floor (fast) | of floor | 1024x10 to points ms: eager | fast | fast / eager "
         "| floor (fast) | of floor |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
-        fast_mb = f"; {r['step_weight_mb_fast']:.1f}" if "step_weight_mb_fast" in r else ""
         cells = [
             r["model"],
             r["fast_path"],
-            f"{r['step_mflops']:.1f}",
-            f"{r['step_weight_mb_fp32']:.1f}{fast_mb}",
+            f"{r['step_mflops']:.1f}, {r['step_vector_mb']:.1f}; {r['fast_step_mflops']:.1f}, "
+            f"{r['fast_step_vector_mb']:.1f}",
             f"{r['forecast50_ms_eager']:.1f}",
             f"{r['forecast50_ms_fast']:.1f}",
             f"{r['forecast50_ms_eager'] / r['forecast50_ms_fast']:.1f}x",

@@ -14,8 +14,9 @@ then from this process:
 - load: starts the installed ``sim`` as well and publishes ``--load-hz`` plans per second of
   ``--load-actions`` actions for ``--load-seconds``, each named ``plan L<k>``; a plan is answered
   when its forecast's plan record arrives (latency p50/p90/p99 from publishing it), or counted
-  by the predictor as superseded (a newer plan replaced it first); ``unaccounted`` are plans
-  neither answered nor counted, i.e. lost without a word.
+  by the predictor as superseded (a newer plan replaced it first) or as left without a forecast
+  (with its reason, e.g. still waiting for the sim at the end); ``unaccounted`` are plans neither
+  answered nor counted, i.e. lost without a word.
 """
 
 from __future__ import annotations
@@ -206,11 +207,13 @@ def main() -> None:
     log = (work / "predictor.log").read_text()
     found = re.search(r"(\d+) plans were superseded before their forecast", log)
     superseded = int(found.group(1)) if found else 0
+    unanswered = {reason: int(n) for n, reason in re.findall(r"(\d+) plans got no forecast: (.+)", log)}
     latencies = [1e3 * (load_answered[k] - load_sent[k]) for k in load_answered]
     print(
         f"load: {len(load_sent)} plans of {args.load_actions} actions at {args.load_hz:g} Hz with sim, predictor "
         f"and recorder: {len(load_answered)} answered, {superseded} superseded (counted by the predictor), "
-        f"{len(load_sent) - len(load_answered) - superseded} unaccounted; answered "
+        + "".join(f"{n} without a forecast because {reason}, " for reason, n in unanswered.items())
+        + f"{len(load_sent) - len(load_answered) - superseded - sum(unanswered.values())} unaccounted; answered "
         + (_percentiles(latencies) if latencies else "none")
     )
     from rosbags.highlevel import AnyReader

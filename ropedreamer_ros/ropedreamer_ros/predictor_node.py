@@ -17,7 +17,9 @@ forecast from it at once. One that arrives while the sim runs a plan (its execut
 their plan and row, and that plan has rows left) starts later, from a state not reached yet: its
 forecast waits until the sim executes the plan's first row, and starts from the state that row
 started from (plans the sim replaced before they started get no forecast, and are counted as
-superseded).
+superseded). A plan whose first row the sim executed before the plan reached the predictor, one
+that started from a state the predictor never received, and the plans still waiting at shutdown
+get no forecast either; each is logged, and the totals by reason at shutdown.
 
 Load: forecasts run on a worker thread, newest plan first. A plan that arrives while a forecast
 is running waits; a newer one replaces it, as it replaces a plan waiting for a busy sim; every
@@ -33,6 +35,7 @@ latency is logged at debug level.
 
 from __future__ import annotations
 
+import collections
 import threading
 import time
 
@@ -107,6 +110,9 @@ class PredictorNode(Node):
         self._waiting: dict[str, tuple[np.ndarray, float]] = {}  # plans the busy sim has not started, by id
         self._queued = None  # (plan id, rows, arrival time, belief, start stamp): the next forecast
         self.superseded = 0  # plans replaced before their forecast ran
+        self.not_forecast: collections.Counter[str] = collections.Counter()  # other plans left without, by reason
+        self._starts: dict[str, int] = {}  # times the sim started each plan (the newest 100 ids)
+        self._arrivals: dict[str, int] = {}  # times each plan arrived here (the newest 100 ids)
         self._wake = threading.Condition()
         self._stopping = False
         self._worker = threading.Thread(target=self._forecast_worker, name="rope-forecasts", daemon=True)
@@ -146,6 +152,8 @@ class PredictorNode(Node):
             self.get_logger().warning(f"ignored {self.resolve_topic_name(interfaces.EXECUTED_ACTION.name)}: {error}")
             return
         if executed.plan is not None:
+            if executed.step == 0:
+                _count(self._starts, executed.plan)
             if executed.step == 0 and executed.plan in self._waiting:
                 identity = executed.plan
                 for older in list(self._waiting):  # arrived before it: the sim replaced them unstarted
@@ -157,7 +165,7 @@ class PredictorNode(Node):
                 if self.history.ready and self.history.window().stamp == executed.source:
                     self._forecast(identity, plan, arrived)  # from the state its first row starts from
                 else:
-                    self.get_logger().warning(f"plan {identity} started from a state not received: no forecast")
+                    self._no_forecast(identity, "it started from a state not received here")
             self._running = (executed.plan, executed.step, time.monotonic())
         self._log_pairing(self.history.add_action(executed))
 
@@ -199,6 +207,10 @@ class PredictorNode(Node):
         self._plan_lengths[identity] = len(plan)
         while len(self._plan_lengths) > 100:
             self._plan_lengths.pop(next(iter(self._plan_lengths)))
+        arrivals = _count(self._arrivals, identity)
+        if self._starts.get(identity, 0) >= arrivals:  # this arrival's run began before it got here
+            self._no_forecast(identity, "the sim started it before it arrived here")
+            return
         if self._sim_busy():
             self._waiting.pop(identity, None)  # the same plan again: wait for its newest arrival
             self._waiting[identity] = (plan[: self.horizon], start)
@@ -229,6 +241,11 @@ class PredictorNode(Node):
                 self._supersede(self._queued[0], identity, "before its forecast ran")
             self._queued = job
             self._wake.notify()
+
+    def _no_forecast(self, identity: str, reason: str) -> None:
+        """Count (and log) a plan that gets no forecast for ``reason``."""
+        self.not_forecast[reason] += 1
+        self.get_logger().warning(f"plan {identity}: no forecast: {reason}")
 
     def _supersede(self, old: str, new: str, when: str) -> None:
         """Count and log (at most once a second) a plan replaced by a newer one without a forecast."""
@@ -280,8 +297,20 @@ class PredictorNode(Node):
             self._stopping = True
             self._wake.notify()
         self._worker.join(timeout=5.0)
+        self.not_forecast["still waiting for the sim to start it at shutdown"] += len(self._waiting)
         if self.superseded:
             self.get_logger().info(f"{self.superseded} plans were superseded before their forecast")
+        for reason, count in self.not_forecast.items():
+            if count:
+                self.get_logger().info(f"{count} plans got no forecast: {reason}")
+
+
+def _count(counts: dict[str, int], identity: str, keep: int = 100) -> int:
+    """Add one to ``counts[identity]`` (keeping the newest ``keep`` ids); the new count."""
+    counts[identity] = counts.pop(identity, 0) + 1
+    while len(counts) > keep:
+        counts.pop(next(iter(counts)))
+    return counts[identity]
 
 
 def main() -> None:
