@@ -9,7 +9,7 @@ ROS_INSTALL := ros2_ws/install/ropedreamer_ros
 ROS_STAMP := $(ROS_INSTALL)/share/ropedreamer_ros/package.xml
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST PYTHONPATH=$(CURDIR)/$(ROS_INSTALL)/lib/python3.11/site-packages
 
-.PHONY: demo demo-offline test venv ros bench-sim bench-ros benchmark plant-bugs clean
+.PHONY: demo demo-plan demo-offline test venv ros bench-sim bench-ros benchmark plant-bugs clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,11 @@ ros: $(ROS_STAMP)
 demo: $(ROS_STAMP)
 	rm -rf demo_out
 	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/demo --out demo_out
+
+# the planner closing the loop: sim + planner (shipped checkpoint) + recorder, a goal 10 actions away
+demo-plan: $(ROS_STAMP)
+	rm -rf demo_plan_out
+	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/demo_plan --out demo_plan_out
 
 # offline: simulate a few trajectories, train a tiny model, evaluate it
 demo-offline: $(STAMP)
@@ -56,4 +61,4 @@ plant-bugs: $(STAMP)
 	$(PY) tools/plant_bugs.py
 
 clean:
-	rm -rf demo_out demo_offline .pytest_cache ros2_ws/build ros2_ws/install ros2_ws/log
+	rm -rf demo_out demo_plan_out demo_offline .pytest_cache ros2_ws/build ros2_ws/install ros2_ws/log

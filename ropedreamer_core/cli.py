@@ -323,6 +323,39 @@ def _cmd_learning_curve(args: argparse.Namespace) -> None:
     print(f"curve.json, curve.md and learning_curve.png in {args.out}")
 
 
+def _cmd_plan_eval(args: argparse.Namespace) -> None:
+    import torch
+
+    from ropedreamer_core.models.checkpoint import load_checkpoint
+    from ropedreamer_core.planning.cem import CEMPlanner, PlannerConfig
+    from ropedreamer_core.planning.evaluation import markdown_table, plan_eval
+    from ropedreamer_core.planning.policies import MPC, Greedy, HoldLastState, Oracle, RandomActions
+    from ropedreamer_core.pretrained import default_checkpoint
+
+    torch.set_num_threads(args.threads)
+    config = PlannerConfig(
+        samples=args.samples,
+        horizon=args.horizon,
+        iterations=args.iterations,
+        time_budget_s=args.time_budget,
+        seed=args.seed,
+    )
+    controllers: dict[str, object] = {}
+    for path in args.checkpoints or [str(default_checkpoint())]:
+        checkpoint = load_checkpoint(path)
+        checkpoint.check_rope(70, 0.01)
+        controllers[f"MPC, {checkpoint.name}"] = MPC(CEMPlanner(checkpoint.forecaster("fast"), config))
+    controllers["MPC, no-change model"] = MPC(CEMPlanner(HoldLastState(), config))
+    controllers["greedy (model-free)"] = Greedy()
+    controllers["random actions"] = RandomActions(args.seed)
+    controllers["oracle (the goal's actions)"] = Oracle()
+    report = plan_eval(
+        controllers, args.ks, args.episodes, args.out, seed=args.seed, progress=progress_bar("plan-eval", "run")
+    )
+    print("\n".join(markdown_table(report)))
+    print(f"plan_eval.json, plan_eval.md and plan_eval.png in {args.out}")
+
+
 def _cmd_demo(args: argparse.Namespace) -> None:
     from ropedreamer_core.pipelines.offline_demo import run_demo
 
@@ -553,6 +586,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag", help="bag directory (or .mcap file)")
     p.add_argument("--out", required=True, help="directory for score.json and figures")
     p.set_defaults(func=_cmd_score_bag)
+
+    p = sub.add_parser("plan-eval", help="MPC with a checkpoint against model-free controllers, closed loop in the sim")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--checkpoints", nargs="*", help="models to plan with (default: the shipped checkpoint)")
+    p.add_argument("--ks", type=_positive_int, nargs="+", default=[5, 10, 20], help="goal distances K [actions]")
+    p.add_argument("--episodes", type=_positive_int, default=30, help="episodes per K (default 30)")
+    p.add_argument("--samples", type=_positive_int, default=256, help="CEM samples per round (default 256)")
+    p.add_argument("--horizon", type=_positive_int, default=10, help="planned actions (default 10)")
+    p.add_argument("--iterations", type=_positive_int, default=3, help="CEM rounds at most (default 3)")
+    p.add_argument("--time-budget", type=float, default=0.2, help="seconds per replanning step (default 0.2)")
+    p.add_argument("--threads", type=_positive_int, default=2, help="torch threads (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="episode and sampling seed (default 0)")
+    p.set_defaults(func=_cmd_plan_eval)
 
     p = sub.add_parser(
         "learning-curve", help="one model trained on growing shares of the training split, evaluated and fitted"

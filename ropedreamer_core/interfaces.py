@@ -51,6 +51,13 @@ FORECAST_MARKERS = Topic("rope/forecast/markers", "visualization_msgs/msg/Marker
 """RViz line strips of each forecast (built only while someone subscribes)."""
 HELD_SEGMENT = Topic("rope/held_segment", "std_msgs/msg/Int32", depth=1, latched=True)
 """The segment the gripper holds, latched: published at start and whenever it changes."""
+GOAL = Topic("rope/goal", "geometry_msgs/msg/PoseArray", depth=1, latched=True)
+"""The rope shape the planner moves the rope to (one pose per point, as ``rope/state``), latched:
+a planner started later still gets it."""
+PLAN_STATUS = Topic("rope/plan/status", "std_msgs/msg/String", depth=10)
+"""The planner's progress, one line per decision or event (``planning``, ``reached``, ...)."""
+PLAN_MARKERS = Topic("rope/plan/markers", "visualization_msgs/msg/MarkerArray", depth=10)
+"""RViz line strips of the goal and of the rope the current plan is expected to reach."""
 
 TOPICS: tuple[Topic, ...] = (
     STATE,
@@ -61,6 +68,9 @@ TOPICS: tuple[Topic, ...] = (
     FORECAST_PLAN,
     FORECAST_MARKERS,
     HELD_SEGMENT,
+    GOAL,
+    PLAN_STATUS,
+    PLAN_MARKERS,
 )
 """Everything the node set publishes."""
 RECORDED: tuple[Topic, ...] = tuple(topic for topic in TOPICS if topic.recorded)

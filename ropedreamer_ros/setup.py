@@ -20,15 +20,17 @@ setup(
     zip_safe=True,
     maintainer="RopeDreamer developers",
     maintainer_email="ropedreamer@example.org",
-    description="ROS 2 nodes for RopeDreamer: rope simulator, forecaster and MCAP recorder.",
+    description="ROS 2 nodes for RopeDreamer: rope simulator, forecaster, MPC planner and MCAP recorder.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             f"sim = {PACKAGE}.sim_node:main",
             f"predictor = {PACKAGE}.predictor_node:main",
             f"recorder = {PACKAGE}.recorder_node:main",
+            f"planner = {PACKAGE}.planner_node:main",
             f"bench = {PACKAGE}.bench:main",
             f"demo = {PACKAGE}.demo:main",
+            f"demo_plan = {PACKAGE}.demo_plan:main",
         ],
     },
 )

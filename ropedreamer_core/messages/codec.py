@@ -118,9 +118,10 @@ def write_action_plan(w: CdrWriter, actions: np.ndarray, label: str = "actions")
     return w
 
 
-def encode_action_plan(actions: np.ndarray) -> bytes:
-    """Float64MultiArray CDR bytes of an action plan (see :func:`write_action_plan`)."""
-    return write_action_plan(CdrWriter(), actions).bytes()
+def encode_action_plan(actions: np.ndarray, label: str = "actions") -> bytes:
+    """Float64MultiArray CDR bytes of an action plan (see :func:`write_action_plan`); a label
+    ``plan <id>`` names the plan for the sim and the predictor."""
+    return write_action_plan(CdrWriter(), actions, label).bytes()
 
 
 def decode_float64_multiarray(data: bytes) -> tuple[list[tuple[str, int, int]], np.ndarray]:
@@ -370,3 +371,17 @@ def encode_forecast_markers(
 ) -> bytes:
     """MarkerArray CDR bytes of a forecast (see :func:`write_forecast_markers`)."""
     return write_forecast_markers(CdrWriter(), positions, stamp, frame_id, ns).bytes()
+
+
+def encode_plan_markers(
+    goal: np.ndarray, expected: np.ndarray, stamp: Stamp = Stamp(), frame_id: str = "world"
+) -> bytes:
+    """MarkerArray CDR bytes for a planner: a DELETEALL, the ``goal (L, 3)`` [m] as a green line
+    strip (id 0) and the rope the plan is ``expected (L, 3)`` to reach as an orange one (id 1)."""
+    w = CdrWriter()
+    w.uint32(3)
+    ns = "rope_plan"
+    _write_marker(w, stamp, frame_id, ns, 0, MARKER_DELETEALL, np.zeros((0, 3)), (0.0, 0.0, 0.0, 0.0), 0.0)
+    _write_marker(w, stamp, frame_id, ns, 0, MARKER_ADD, np.asarray(goal, float), (0.1, 0.8, 0.1, 0.9), 0.005)
+    _write_marker(w, stamp, frame_id, ns, 1, MARKER_ADD, np.asarray(expected, float), (1.0, 0.5, 0.0, 0.8), 0.004)
+    return w.bytes()

@@ -29,6 +29,11 @@ class Belief(NamedTuple):
     latent: NamedTuple
     frame: WindowFrame
 
+    def expand(self, n: int) -> "Belief":
+        """This batch-1 belief for ``n`` plans at once (views, no copies)."""
+        grow = lambda x: x.expand(n, *x.shape[1:])  # noqa: E731
+        return Belief(type(self.latent)(*map(grow, self.latent)), WindowFrame(*map(grow, self.frame)))
+
 
 class Forecaster:
     """A trained model with its :class:`ModelIO`, for a rope of ``n_segments`` points.

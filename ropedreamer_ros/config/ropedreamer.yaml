@@ -30,3 +30,18 @@ rope_recorder:
   ros__parameters:
     output_dir: ""          # bag directory to create; default rope_<date>_<time>
     flush_period_s: 1.0     # bag made durable this often [s]: what a kill -9 can lose
+rope_planner:
+  ros__parameters:
+    checkpoint: ""          # empty: the shipped checkpoint
+    samples: 256            # CEM samples per round
+    horizon: 10             # planned actions
+    iterations: 3           # CEM rounds at most
+    time_budget_s: 0.2      # per replanning step [s]
+    goal_tolerance_m: 0.02  # RMSE to the goal that counts as reached (runtime)
+    max_actions: 100        # per goal (runtime)
+    publish: first          # first (replan after every action) or whole (runtime)
+    warmup: 5
+    link_tolerance: 0.1
+    threads: 2
+    seed: 0
+    frame_id: world

@@ -1,7 +1,8 @@
-"""Start sim, predictor and recorder with config/ropedreamer.yaml.
+"""Start sim, predictor and recorder (and the planner with planner:=true) with config/ropedreamer.yaml.
 
 ros2 launch ropedreamer_ros ropedreamer.launch.py                      # the shipped checkpoint
 ros2 launch ropedreamer_ros ropedreamer.launch.py checkpoint:=/path/to/best.pt rviz:=true
+ros2 launch ropedreamer_ros ropedreamer.launch.py planner:=true        # then publish a goal on /rope/goal
 """
 
 from pathlib import Path
@@ -27,6 +28,9 @@ def generate_launch_description() -> LaunchDescription:
                 "bag", default_value="", description="bag directory for the recorder (default rope_<date>_<time>)"
             ),
             DeclareLaunchArgument("rviz", default_value="false", description="also start RViz with the rope view"),
+            DeclareLaunchArgument(
+                "planner", default_value="false", description="also start the MPC planner (goals on /rope/goal)"
+            ),
             Node(package="ropedreamer_ros", executable="sim", name="rope_sim", parameters=[params], output="screen"),
             Node(
                 package="ropedreamer_ros",
@@ -40,6 +44,14 @@ def generate_launch_description() -> LaunchDescription:
                 executable="recorder",
                 name="rope_recorder",
                 parameters=[params, {"output_dir": LaunchConfiguration("bag")}],
+                output="screen",
+            ),
+            Node(
+                package="ropedreamer_ros",
+                executable="planner",
+                name="rope_planner",
+                parameters=[params, {"checkpoint": checkpoint}],
+                condition=IfCondition(LaunchConfiguration("planner")),
                 output="screen",
             ),
             Node(

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -30,16 +31,38 @@ class DemoError(Exception):
     pass
 
 
-def _node(executable: str, params: dict, out: Path) -> tuple[subprocess.Popen, Path]:
+def start_node(executable: str, params: dict, out: Path) -> tuple[subprocess.Popen, Path]:
+    """Start an installed node, its log in ``out/<executable>.log``."""
     log = out / f"{executable}.log"
     return start_installed_node(executable, params, log), log
 
 
-def _wait_log(process: subprocess.Popen, log: Path, text: str, timeout_s: float = 120.0) -> None:
+def wait_log(process: subprocess.Popen, log: Path, text: str, timeout_s: float = 120.0) -> None:
+    """Wait until ``text`` is in the node's log (:class:`DemoError` if it exits or times out)."""
     try:
         wait_for_log(process, log, text, timeout_s)
     except RuntimeError as error:
         raise DemoError(str(error)) from None
+
+
+def stop_nodes(nodes: dict[str, tuple[subprocess.Popen, Path]]) -> dict[str, int | str]:
+    """SIGINT every node and wait for it (kill after 30 s); the exit statuses by name."""
+    statuses = {}
+    for name, (process, _) in nodes.items():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        try:
+            statuses[name] = process.wait(30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            statuses[name] = "killed"
+    return statuses
+
+
+def check_stopped(statuses: dict[str, int | str]) -> None:
+    """:class:`DemoError` unless every node exited 0."""
+    if any(status != 0 for status in statuses.values()):
+        raise DemoError(f"a node did not stop cleanly: {statuses}")
 
 
 def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
@@ -67,8 +90,8 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
         flush=True,
     )
     nodes = {
-        "recorder": _node("recorder", {"output_dir": str(bag)}, out),
-        "sim": _node(
+        "recorder": start_node("recorder", {"output_dir": str(bag)}, out),
+        "sim": start_node(
             "sim",
             {
                 "segments": config.n_segments,
@@ -78,7 +101,7 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
             },
             out,
         ),
-        "predictor": _node("predictor", {"checkpoint": checkpoint, "horizon": HORIZON}, out),
+        "predictor": start_node("predictor", {"checkpoint": checkpoint, "horizon": HORIZON}, out),
     }
     rclpy.init()
     probe = rclpy.create_node("ropedreamer_demo")
@@ -112,9 +135,9 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
 
     start = time.perf_counter()
     try:
-        _wait_log(*nodes["recorder"], "recording")
-        _wait_log(*nodes["sim"], "waiting for plans")
-        _wait_log(*nodes["predictor"], "first rope state received")
+        wait_log(*nodes["recorder"], "recording")
+        wait_log(*nodes["sim"], "waiting for plans")
+        wait_log(*nodes["predictor"], "first rope state received")
         spin_until(
             lambda: probe.count_subscribers(interfaces.ACTION.name) >= 3,
             f"the nodes to subscribe to {interfaces.ACTION.name}",
@@ -138,17 +161,8 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
         probe.destroy_node()
         rclpy.try_shutdown()
         print("[3/5] stopping the nodes ...", flush=True)
-        statuses = {}
-        for name, (process, log) in nodes.items():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-            try:
-                statuses[name] = process.wait(30)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                statuses[name] = "killed"
-    if any(status != 0 for status in statuses.values()):
-        raise DemoError(f"a node did not stop cleanly: {statuses}")
+        statuses = stop_nodes(nodes)
+    check_stopped(statuses)
 
     print("[4/5] scoring the recorded bag ...", flush=True)
     score = score_bag(bag, out)
@@ -185,23 +199,32 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     return summary
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", help="RopeDreamer checkpoint for the predictor (default: the shipped one)")
-    parser.add_argument("--out", default="demo_out", help="output directory (default demo_out)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the held segment and the plan")
+def demo_main(parser: argparse.ArgumentParser, run: Callable[[str, argparse.Namespace], object]) -> None:
+    """Run a demo's ``main()``.
+
+    Parses ``parser`` (it has ``--checkpoint``), keeps discovery on localhost in a ROS domain of
+    its own, uses the shipped checkpoint by default and turns errors into one line and exit 1.
+    """
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(30 + os.getpid() % 60))
     try:
         from ropedreamer_core.pretrained import default_checkpoint
 
-        run_demo(args.checkpoint or str(default_checkpoint()), Path(args.out), args.seed)
+        run(args.checkpoint or str(default_checkpoint()), args)
     except (DemoError, ValueError, OSError) as error:
-        print(f"demo: error: {error}", file=sys.stderr)
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
         raise SystemExit(1) from None
     except KeyboardInterrupt:
         raise SystemExit(130) from None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", help="RopeDreamer checkpoint for the predictor (default: the shipped one)")
+    parser.add_argument("--out", default="demo_out", help="output directory (default demo_out)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the held segment and the plan")
+    demo_main(parser, lambda checkpoint, args: run_demo(checkpoint, Path(args.out), args.seed))
 
 
 if __name__ == "__main__":

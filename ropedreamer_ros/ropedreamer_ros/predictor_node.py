@@ -57,10 +57,9 @@ from ropedreamer_core.messages.codec import (
     encode_forecast_markers,
     encode_plan_record,
 )
-from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
 from ropedreamer_core.plans import check_rope_state, parse_action_plan, plan_id
 from ropedreamer_ros.parameters import Param, declare
-from ropedreamer_ros.runner import StartupError, run
+from ropedreamer_ros.runner import load_node_checkpoint, run
 from ropedreamer_ros.topics import qos_of
 
 PARAMS = [
@@ -90,14 +89,7 @@ class PredictorNode(Node):
         self.horizon, self.max_step_m, self.max_plan_actions = p["horizon"], p["max_step_m"], p["max_plan_actions"]
         self.link_tolerance, self.stale_after_s, self.frame_id = p["link_tolerance"], p["stale_after_s"], p["frame_id"]
         torch.set_num_threads(p["threads"])
-        try:
-            if not path:
-                from ropedreamer_core.pretrained import default_checkpoint
-
-                path = str(default_checkpoint())  # the shipped one
-            checkpoint = load_checkpoint(path)
-        except (CheckpointError, FileNotFoundError) as error:
-            raise StartupError(str(error)) from None
+        checkpoint, path = load_node_checkpoint(path)
         self.forecaster = checkpoint.forecaster(p["inference"])  # the fast path is built and warmed up here
         self.get_logger().info(f"forecasts through {self.forecaster.description}")
         self.n_points = self.forecaster.n_segments

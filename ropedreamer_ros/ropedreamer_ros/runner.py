@@ -42,6 +42,23 @@ def run(make_node: Callable[[], Node], name: str) -> int:
     return status
 
 
+def load_node_checkpoint(path: str):
+    """Load the checkpoint at ``path`` (empty: the shipped one); return it and its path.
+
+    Raises :class:`StartupError` when it cannot be loaded.
+    """
+    from ropedreamer_core.models.checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        if not path:
+            from ropedreamer_core.pretrained import default_checkpoint
+
+            path = str(default_checkpoint())
+        return load_checkpoint(path), path
+    except (CheckpointError, FileNotFoundError) as error:
+        raise StartupError(str(error)) from None
+
+
 def stamp_of(node: Node):
     """Return the node clock's current time as a :class:`ropedreamer_core.messages.codec.Stamp`."""
     from ropedreamer_core.messages.codec import Stamp

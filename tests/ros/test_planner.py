@@ -1,0 +1,84 @@
+"""The planner node over real processes: bad goals refused while it keeps serving, and the closed
+loop with the sim and the shipped checkpoint bringing the rope to a goal three actions away."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+from test_nodes import Probe
+
+from ropedreamer_core.evaluation.metrics import rmse_mm
+from ropedreamer_core.messages.codec import encode_pose_array
+from ropedreamer_core.sim import RopeSimulator
+
+HELD = 35
+GOAL_HEADINGS_DEG = (0.0, 60.0, 120.0)
+
+
+def _goal() -> tuple[np.ndarray, np.ndarray]:
+    """The sim node's start rope (reset, segment 35 grasped) and the rope three 50 mm moves make."""
+    sim = RopeSimulator()
+    sim.reset()
+    sim.grasp(HELD)
+    start = sim.points()
+    for heading in GOAL_HEADINGS_DEG:
+        sim.apply_action(HELD, 0.05 * math.cos(math.radians(heading)), 0.05 * math.sin(math.radians(heading)))
+    return start, sim.points()
+
+
+def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_node, ros_context):
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+
+    start, goal = _goal()
+    start_mm = float(rmse_mm(start, goal))
+    assert start_mm > 30  # a goal worth planning for
+    sim = start_node("sim", grasp_segment=HELD, state_rate_hz=1.0)
+    planner = start_node(
+        "planner", samples=64, horizon=4, iterations=2, time_budget_s=1.0, max_actions=8, goal_tolerance_m=0.01
+    )
+    sim.wait_for_log("waiting for plans")
+    planner.wait_for_log("waiting for a goal", timeout_s=120)
+    probe = Probe(ros_context)
+    statuses: list[str] = []
+    probe.node.create_subscription(String, "/rope/plan/status", lambda m: statuses.append(m.data), 10)
+    labels: list[str] = []
+    probe.node.create_subscription(
+        probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
+    )
+    goals = probe.node.create_publisher(
+        PoseArray, "/rope/goal", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    )
+    probe.wait_for_subscribers("/rope/goal", 1)
+
+    def publish(points: np.ndarray) -> None:
+        goals.publish(encode_pose_array(points))
+        probe.spin_until(lambda: True)
+
+    publish(goal[:10])  # the wrong number of points
+    planner.wait_for_log("needs 70 points, got 10")
+    stretched = goal.copy()
+    stretched[40:] += [0.0, 0.01, 0.0]  # one link 14 mm long
+    publish(stretched)
+    planner.wait_for_log("link 39 is")
+    broken = goal.copy()
+    broken[5, 1] = np.nan
+    publish(broken)
+    planner.wait_for_log("NaN")
+    assert not statuses  # none of them became a goal
+
+    publish(goal)
+    probe.spin_until(lambda: any(re.match(r"goal 1 (reached|stopped|gave up)", s) for s in statuses), 180, "the end")
+    assert statuses[0] == "goal 1 received"
+    assert any(s.startswith("planning: plan G1-0") for s in statuses)
+    assert "plan G1-0 step 0" in " ".join(labels)  # the sim executed the planner's first plan
+    probe.spin_until(lambda: len(probe.states) > 0, what="a state")
+    probe.states.clear()
+    probe.spin_until(lambda: len(probe.states) > 0, what="the rope after the end")
+    final_mm = float(rmse_mm(probe.states[-1].positions, goal))
+    assert final_mm < 0.5 * start_mm, (start_mm, final_mm, statuses)
+    assert planner.stop() == 0 and sim.stop() == 0
+    assert "Traceback" not in planner.log()

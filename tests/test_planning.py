@@ -1,0 +1,103 @@
+"""The planning core: plan scores, CEM on a dynamics whose answer is known, the closed-loop
+episodes of plan-eval (oracle, greedy, planning with the no-change model)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ropedreamer_core.planning.cem import CEMPlanner, PlannerConfig
+from ropedreamer_core.planning.cost import ShapeCost
+from ropedreamer_core.planning.evaluation import make_episode, plan_eval, run_episode
+from ropedreamer_core.planning.policies import MPC, Greedy, HoldLastState, Oracle
+from ropedreamer_core.sim import RopeSimulator
+
+L = 12
+STRAIGHT = np.column_stack([0.01 * np.arange(L), np.zeros(L), np.zeros(L)])
+
+
+class RigidRope(HoldLastState):
+    """A dynamics that moves the whole rope with the held point: the best plan is obvious."""
+
+    def forecast(self, belief, plans, steps=None):
+        shift = torch.nn.functional.pad(plans[..., 1:].cumsum(1), (0, 1))  # (N, H, 3)
+        return belief.latent.points[:, None] + shift[:, :, None]
+
+
+def window(rope: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.stack([rope] * 5), np.tile([3.0, 0.0, 0.0], (4, 1))
+
+
+def test_the_shape_cost_is_the_mean_point_distance_at_the_best_step():
+    goal = torch.as_tensor(STRAIGHT, dtype=torch.float32)
+    away = goal + torch.tensor([0.0, 0.03, 0.0])
+    forecasts = torch.stack([torch.stack([away, goal, away]), torch.stack([away, away, away])])  # (2, 3, L, 3)
+    scores, steps = ShapeCost()(forecasts, goal)
+    assert scores.tolist() == pytest.approx([0.0, 0.03], abs=1e-6) and steps.tolist() == [1, 0]
+    scores, _ = ShapeCost(action_weight=0.01)(forecasts, goal)
+    assert scores.tolist() == pytest.approx([0.02, 0.04], abs=1e-6)  # two actions, one action
+
+
+def test_a_crossing_the_goal_lacks_costs_the_topology_weight():
+    goal = torch.as_tensor(STRAIGHT, dtype=torch.float32)
+    looped = goal.clone()  # the far end folded back over the rope, 20 mm higher
+    looped[8:, 0] = torch.tensor([0.06, 0.05, 0.04, 0.03])
+    looped[8:, 1] = torch.tensor([0.01, 0.0, -0.01, -0.02])
+    looped[8:, 2] = 0.02
+    plain, _ = ShapeCost()(looped[None, None], goal)
+    topological, _ = ShapeCost(topology_weight=0.5)(looped[None, None], goal)
+    assert float(topological - plain) == pytest.approx(0.5)
+
+
+def test_cem_finds_the_moves_that_reach_a_goal_and_stops_there():
+    goal = STRAIGHT + [0.05 * math.cos(1.0) * 2, 0.05 * math.sin(1.0) * 2, 0.0]  # two 50 mm moves at 1 rad
+    planner = CEMPlanner(RigidRope(), PlannerConfig(samples=128, horizon=4, iterations=6, time_budget_s=10.0))
+    points, actions = window(STRAIGHT)
+    plan = planner.plan(points, actions, goal, held=3)
+    assert plan.actions.shape == (4, 3) and (plan.actions[:, 0] == 3).all()
+    assert np.allclose(np.hypot(plan.actions[:, 1], plan.actions[:, 2]), 0.05)  # the data's step length
+    assert plan.best_step == 1 and plan.cost < 0.005 and not plan.stop
+    heading = math.atan2(plan.actions[0, 2], plan.actions[0, 1])
+    assert abs(heading - 1.0) < 0.15
+    at_goal, _ = window(goal)
+    assert planner.plan(at_goal, actions, goal, held=3).stop  # nothing beats staying
+
+
+def test_cem_warm_starts_from_the_previous_plan_and_keeps_to_its_time_budget():
+    goal = STRAIGHT + [0.0, 0.15, 0.0]
+    planner = CEMPlanner(RigidRope(), PlannerConfig(samples=64, horizon=4, iterations=50, time_budget_s=1e-6))
+    points, actions = window(STRAIGHT)
+    first = planner.plan(points, actions, goal, held=3)
+    assert first.iterations == 1  # the budget stops it after one round
+    moved, _ = window(STRAIGHT + [first.actions[0, 1], first.actions[0, 2], 0.0])
+    second = planner.plan(moved, actions, goal, held=3)
+    # the previous plan, shifted by the executed action, is the first candidate of the next one
+    assert second.cost <= ShapeCost()(torch.as_tensor(first.predicted[None, 1:]), torch.as_tensor(goal).float())[0]
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return RopeSimulator()
+
+
+def test_episodes_are_reproducible_and_the_oracle_reaches_its_goal(sim):
+    episode = make_episode(sim, k=3, seed=11)
+    again = make_episode(sim, k=3, seed=11)
+    assert np.array_equal(episode.goal, again.goal) and episode.window_points.shape == (5, 70, 3)
+    outcome = run_episode(sim, episode, Oracle())
+    assert outcome.actions == 3 and outcome.rmse_mm < 1e-6  # the same physics state, the same actions
+
+
+def test_greedy_and_the_no_change_model_in_the_closed_loop(sim, tmp_path):
+    controllers = {"greedy": Greedy(), "no-change MPC": MPC(CEMPlanner(HoldLastState(), PlannerConfig(samples=8)))}
+    report = plan_eval(controllers, [3], 2, tmp_path, seed=5)
+    rows = report["rows"][3]
+    start = rows["greedy"]["start_rmse_mm_mean"]
+    assert rows["no-change MPC"]["actions_mean"] == 0  # a model that predicts nothing never moves
+    assert rows["no-change MPC"]["final_rmse_mm_mean"] == pytest.approx(start)
+    assert rows["greedy"]["final_rmse_mm_mean"] < start  # moving the held point towards its goal helps
+    assert (tmp_path / "plan_eval.md").read_text().count("| 3 |") == 3  # start row + two controllers
+    assert (tmp_path / "plan_eval.png").stat().st_size > 10_000
