@@ -147,3 +147,21 @@ def test_a_failing_compiler_leaves_large_batches_on_the_eager_step(monkeypatch, 
     assert "torch.compile failed" in caplog.text and not quick._fast.compile
     reference = shipped.forecaster().predict(batch_points, batch_actions, plans)
     assert rmse_per_step(forecast, reference).max() <= TOLERANCE_M
+
+
+@pytest.mark.parametrize("name", ["rssm-tiny", "rssm-res-tiny"])
+def test_the_kernel_gives_the_same_numbers_on_one_thread_and_two(name):
+    """Two threads split the RSSM's products (barriers, double-buffered h and z) or run
+    RopeDreamer-Res's chains side by side; every number is computed the same way either way."""
+    torch.manual_seed(0)
+    model = build_model(model_config(name, n_segments=10)).eval()
+    g = torch.Generator().manual_seed(2)
+    states = torch.randn(1, 3, model.config.state_dim, generator=g)
+    moves = torch.cat([torch.randint(0, 10, (1, 30, 1), generator=g).float(), torch.randn(1, 30, 2, generator=g)], -1)
+    with torch.no_grad():
+        belief = model.observe(states, moves[:, :2]).last()
+    path = fast.RSSMFastPath(model, threads=1)
+    one = path.rollout(belief, moves[:, 2:])
+    path.threads = 2
+    for _ in range(20):  # races would show as differences in some runs
+        assert torch.equal(path.rollout(belief, moves[:, 2:]), one)

@@ -6,7 +6,8 @@ all). What each family gets was chosen by measurement (``ropedreamer bench-model
 
 - **RSSMs at batch 1** (a forecast for one plan): the whole rollout in one call of the native
   kernel (``rssm_kernel.c``: fp16 weights, fp32 arithmetic, no Python per step; RopeDreamer-Res
-  runs its latent and state chains on two threads). Without a C compiler: the batched path.
+  runs its latent and state chains on two threads, the RSSM splits its one chain's products
+  between two). Without a C compiler: the batched path.
 - **RSSMs batched** (many plans): PyTorch with the action encoder and RopeDreamer-Res's decoder
   folded (a linear layer times the next one, one matrix where there were two); for batches of at
   least :data:`BF16_MIN_BATCH` each step is compiled (``torch.compile``, frozen weights) with bf16
@@ -166,7 +167,8 @@ class RSSMFastPath:
         """Which path a batch-1 forecast takes, for logs and benchmarks."""
         if self.library is None:
             return "PyTorch (folded decoder)" if self.residual else "PyTorch"
-        chains = f"two chains on {min(self.threads, 2)} threads" if self.residual else "one thread"
+        threads = min(self.threads, 2)
+        chains = f"two chains on {threads} threads" if self.residual else f"one chain split over {threads} threads"
         return f"native fp16 kernel ({chains})"
 
     def _native_structs(self) -> tuple[native.LatentNet, native.StateNet | None]:
@@ -256,14 +258,19 @@ class RSSMFastPath:
             return self._step(*args)
 
     def _native(self, start, actions: torch.Tensor, steps: list[int] | None) -> torch.Tensor:
+        # PyTorch on one thread throughout: an OpenMP pool thread spinning after a parallel product
+        # takes the core the kernel's second thread needs (measured: 7.2 vs 2.2 ms for rssm-s)
+        with _single_thread():
+            return self._native_rollout(start, actions, steps)
+
+    def _native_rollout(self, start, actions: torch.Tensor, steps: list[int] | None) -> torch.Tensor:
         c, (latent, state) = self.model.config, self._structs
         horizon = actions.shape[1]
         moves = actions[0].float().contiguous()
         segments = moves[:, 0]
         if not bool(((segments >= 0) & (segments < c.n_segments)).all()):
             raise ValueError(f"an action holds a segment outside 0..{c.n_segments - 1}")
-        with _single_thread():  # a pool thread spinning after this product would slow the kernel's second thread
-            gates = self._plan_gates(moves)
+        gates = self._plan_gates(moves)
         h0, z0 = start.h[0].float().contiguous(), start.z[0].float().contiguous()
         s0 = start.state[0].float().contiguous() if self.residual else None
         hs, zs = torch.empty(horizon, c.d_rnn), torch.empty(horizon, c.d_z)

@@ -4,7 +4,8 @@
  * so its cost is bytes of weights read plus per-op overhead. Here the whole rollout runs without
  * returning to Python (the actions' GRU input gates, one matrix product over the plan, come from
  * the caller), the weights are stored as IEEE half floats (fp32 accumulation, fp32
- * activations: half the bytes of fp32), and RopeDreamer-Res runs its two chains on two threads:
+ * activations: half the bytes of fp32), and RopeDreamer-Res runs its two chains on two threads
+ * (the paper's RSSM, which has only the latent chain, splits each of its products between two):
  *
  *   latent chain (main thread):  h_{t+1} = GRU(h_t, z_t, a_t),  z_{t+1} = prior mean(h_{t+1})
  *   state chain (second thread): s_{t+1} = step_state(h_{t+1}, z_{t+1}, s_t, a_t)
@@ -56,13 +57,13 @@ static float half_to_float(half_t h) {
 }
 #endif
 
-/* y = W x + b (+ y when accumulate); x has PAD16(n_in) entries. Four rows at a time: four
- * independent accumulators share each load of x. */
-static void gemv(const Linear *layer, const float *x, float *y, int accumulate) {
+/* y[o] = W[o] x + b[o] (+ y[o] when accumulate) for rows o in [row0, row1); x has PAD16(n_in)
+ * entries. Four rows at a time: four independent accumulators share each load of x. */
+static void gemv_rows(const Linear *layer, const float *x, float *y, int accumulate, int row0, int row1) {
     const int ld = PAD16(layer->n_in);
-    int o = 0;
+    int o = row0;
 #if defined(__AVX512F__)
-    for (; o + 4 <= layer->n_out; o += 4) {
+    for (; o + 4 <= row1; o += 4) {
         const half_t *row = layer->w + (size_t)o * ld;
         __m512 acc0 = _mm512_setzero_ps(), acc1 = _mm512_setzero_ps();
         __m512 acc2 = _mm512_setzero_ps(), acc3 = _mm512_setzero_ps();
@@ -80,7 +81,7 @@ static void gemv(const Linear *layer, const float *x, float *y, int accumulate) 
             y[o + k] = accumulate ? y[o + k] + sum : sum;
         }
     }
-    for (; o < layer->n_out; o++) {
+    for (; o < row1; o++) {
         const half_t *row = layer->w + (size_t)o * ld;
         __m512 acc = _mm512_setzero_ps();
         for (int i = 0; i < ld; i += 16)
@@ -90,7 +91,7 @@ static void gemv(const Linear *layer, const float *x, float *y, int accumulate) 
         y[o] = accumulate ? y[o] + sum : sum;
     }
 #else
-    for (; o < layer->n_out; o++) {
+    for (; o < row1; o++) {
         const half_t *row = layer->w + (size_t)o * ld;
         float sum = 0.0f;
         for (int i = 0; i < layer->n_in; i++) sum += half_to_float(row[i]) * x[i];
@@ -98,6 +99,10 @@ static void gemv(const Linear *layer, const float *x, float *y, int accumulate) 
         y[o] = accumulate ? y[o] + sum : sum;
     }
 #endif
+}
+
+static void gemv(const Linear *layer, const float *x, float *y, int accumulate) {
+    gemv_rows(layer, x, y, accumulate, 0, layer->n_out);
 }
 
 static void elu(float *x, int n) {
@@ -138,33 +143,64 @@ typedef struct {
     _Atomic int ready; /* latent steps done */
 } Rollout;
 
-static void latent_chain(Rollout *r) {
+/* Buffers of the latent chain, shared by the threads that split it (h and z double-buffered:
+ * a step writes the next while the other thread may still read the current). */
+typedef struct {
+    float *h[2], *z[2], *gi, *gh, *p1, *p2;
+    _Atomic int arrivals; /* barrier arrivals so far, all threads together */
+} LatentWork;
+
+static void barrier(LatentWork *w, int *passed, int parts) {
+    if (parts == 1) return;
+    const int target = parts * ++*passed;
+    atomic_fetch_add_explicit(&w->arrivals, 1, memory_order_acq_rel);
+    for (int spins = 0; atomic_load_explicit(&w->arrivals, memory_order_acquire) < target; spins++) {
+        if (spins > 2000) sched_yield();
+#if defined(__x86_64__)
+        else __builtin_ia32_pause();
+#endif
+    }
+}
+
+#define SHARE(n, part, parts) ((n) * (part) / (parts))
+
+/* The latent chain, or this thread's share of it: rows [SHARE(n, part), SHARE(n, part + 1)) of
+ * every product and the matching GRU units, a barrier wherever the next product needs all rows. */
+static void latent_chain(Rollout *r, LatentWork *w, int part, int parts) {
     const LatentNet *net = r->latent;
     const int d = net->d_rnn, dz = net->d_z, width = net->prior[0].n_out;
-    float *h = calloc(PAD16(d), sizeof(float)), *z = calloc(PAD16(dz), sizeof(float));
-    float *gi = malloc(3 * d * sizeof(float)), *gh = malloc(3 * d * sizeof(float));
-    float *p1 = calloc(PAD16(width), sizeof(float)), *p2 = calloc(PAD16(width), sizeof(float));
-    memcpy(h, r->h0, d * sizeof(float));
-    memcpy(z, r->z0, dz * sizeof(float));
+    const int j0 = SHARE(d, part, parts), j1 = SHARE(d, part + 1, parts);
+    const int w0 = SHARE(width, part, parts), w1 = SHARE(width, part + 1, parts);
+    const int z0 = SHARE(dz, part, parts), z1 = SHARE(dz, part + 1, parts);
+    int passed = 0, cur = 0;
     for (int t = 0; t < r->steps; t++) {
-        memcpy(gi, r->gates + (size_t)t * 3 * d, 3 * d * sizeof(float));
-        gemv(&net->gru_z, z, gi, 1);
-        gemv(&net->gru_hh, h, gh, 0);
-        for (int j = 0; j < d; j++) {
+        const float *h = w->h[cur], *z = w->z[cur];
+        float *h_next = w->h[1 - cur], *z_next = w->z[1 - cur];
+        for (int g = 0; g < 3; g++) {
+            memcpy(w->gi + g * d + j0, r->gates + (size_t)t * 3 * d + g * d + j0, (j1 - j0) * sizeof(float));
+            gemv_rows(&net->gru_z, z, w->gi, 1, g * d + j0, g * d + j1);
+            gemv_rows(&net->gru_hh, h, w->gh, 0, g * d + j0, g * d + j1);
+        }
+        const float *gi = w->gi, *gh = w->gh;
+        for (int j = j0; j < j1; j++) {
             float reset = sigmoid(gi[j] + gh[j]), update = sigmoid(gi[d + j] + gh[d + j]);
             float candidate = tanhf(gi[2 * d + j] + reset * gh[2 * d + j]);
-            h[j] = candidate + update * (h[j] - candidate);
+            h_next[j] = candidate + update * (h[j] - candidate);
         }
-        gemv(&net->prior[0], h, p1, 0);
-        elu(p1, width);
-        gemv(&net->prior[1], p1, p2, 0);
-        elu(p2, width);
-        gemv(&net->prior[2], p2, z, 0);
-        memcpy(r->h_out + (size_t)t * d, h, d * sizeof(float));
-        memcpy(r->z_out + (size_t)t * dz, z, dz * sizeof(float));
-        atomic_store_explicit(&r->ready, t + 1, memory_order_release);
+        barrier(w, &passed, parts);
+        gemv_rows(&net->prior[0], h_next, w->p1, 0, w0, w1);
+        elu(w->p1 + w0, w1 - w0);
+        barrier(w, &passed, parts);
+        gemv_rows(&net->prior[1], w->p1, w->p2, 0, w0, w1);
+        elu(w->p2 + w0, w1 - w0);
+        barrier(w, &passed, parts);
+        gemv_rows(&net->prior[2], w->p2, z_next, 0, z0, z1);
+        memcpy(r->h_out + (size_t)t * d + j0, h_next + j0, (j1 - j0) * sizeof(float));
+        memcpy(r->z_out + (size_t)t * dz + z0, z_next + z0, (z1 - z0) * sizeof(float));
+        barrier(w, &passed, parts);
+        if (part == 0) atomic_store_explicit(&r->ready, t + 1, memory_order_release);
+        cur = 1 - cur;
     }
-    free(h), free(z), free(gi), free(gh), free(p1), free(p2);
 }
 
 static void wait_for(Rollout *r, int steps) {
@@ -249,20 +285,45 @@ static void *state_thread(void *arg) {
     return NULL;
 }
 
+typedef struct {
+    Rollout *rollout;
+    LatentWork *work;
+} LatentShare;
+
+static void *latent_thread(void *arg) {
+    LatentShare *share = arg;
+    latent_chain(share->rollout, share->work, 1, 2);
+    return NULL;
+}
+
 /* One batch-1 rollout from the actions' GRU input gates (a matrix product over the whole plan,
- * computed by the caller, who also checks that every action's segment is on the rope). */
+ * computed by the caller, who also checks that every action's segment is on the rope). With two
+ * threads, RopeDreamer-Res runs the latent and state chains side by side; the RSSM, which has only
+ * the latent chain, splits every product of it between the two. */
 void rssm_rollout(const LatentNet *latent, const StateNet *state, int steps, const float *actions,
-                 const float *gates, const float *h0, const float *z0, const float *s0, float *h_out,
-                 float *z_out, float *states_out, int threads) {
+                  const float *gates, const float *h0, const float *z0, const float *s0, float *h_out,
+                  float *z_out, float *states_out, int threads) {
     Rollout r = {latent, state, steps, actions, gates, h_out, z_out, states_out, h0, z0, s0, 0};
+    const int d = latent->d_rnn, dz = latent->d_z, width = latent->prior[0].n_out;
+    LatentWork w = {{calloc(PAD16(d), sizeof(float)), calloc(PAD16(d), sizeof(float))},
+                    {calloc(PAD16(dz), sizeof(float)), calloc(PAD16(dz), sizeof(float))},
+                    malloc(3 * d * sizeof(float)), malloc(3 * d * sizeof(float)),
+                    calloc(PAD16(width), sizeof(float)), calloc(PAD16(width), sizeof(float)), 0};
+    memcpy(w.h[0], h0, d * sizeof(float));
+    memcpy(w.z[0], z0, dz * sizeof(float));
     pthread_t worker;
+    LatentShare share = {&r, &w};
     if (state && threads > 1 && pthread_create(&worker, NULL, state_thread, &r) == 0) {
-        latent_chain(&r);
+        latent_chain(&r, &w, 0, 1);
+        pthread_join(worker, NULL);
+    } else if (!state && threads > 1 && pthread_create(&worker, NULL, latent_thread, &share) == 0) {
+        latent_chain(&r, &w, 0, 2);
         pthread_join(worker, NULL);
     } else {
-        latent_chain(&r);
+        latent_chain(&r, &w, 0, 1);
         if (state) state_chain(&r);
     }
+    free(w.h[0]), free(w.h[1]), free(w.z[0]), free(w.z[1]), free(w.gi), free(w.gh), free(w.p1), free(w.p2);
 }
 
 /* sizes of the structs, so the Python side can check its ctypes mirrors */
