@@ -4,6 +4,8 @@ same rollouts for every family, and a working fallback without a C compiler."""
 
 from __future__ import annotations
 
+import platform
+
 import numpy as np
 import pytest
 import torch
@@ -112,6 +114,10 @@ def test_without_a_compiler_the_fast_path_falls_back_to_pytorch(
     assert rmse_per_step(quick.predict(points, actions, plans), reference).max() < 1e-5  # fp32 folding only
 
 
+@pytest.mark.skipif(
+    platform.machine() != "x86_64" or "avx512f" not in native._cpu_flags().split(),
+    reason="compares the AVX-512 build with the portable one: needs an x86-64 CPU with AVX-512",
+)
 def test_the_portable_c_path_matches_the_avx512_one(fresh_kernel_cache, monkeypatch, shipped, short_trajectory):
     """The kernel without AVX-512 (``-march=x86-64``, as on older or non-Intel robots' CPUs)."""
     points, actions, plans = warm_up_and_plans(short_trajectory, 1, 20)
@@ -119,6 +125,7 @@ def test_the_portable_c_path_matches_the_avx512_one(fresh_kernel_cache, monkeypa
     native.load.cache_clear()
     monkeypatch.setenv("ROPEDREAMER_MARCH", "x86-64")
     portable = shipped.forecaster("fast")
+    assert portable.description.startswith("native")
     assert list(fresh_kernel_cache.glob("native/*.so")).__len__() == 2  # a second build
     assert rmse_per_step(portable.predict(points, actions, plans), avx).max() < 1e-5
 

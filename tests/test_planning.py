@@ -72,10 +72,11 @@ def test_cem_warm_starts_from_the_previous_plan_and_keeps_to_its_time_budget():
     points, actions = window(STRAIGHT)
     first = planner.plan(points, actions, goal, held=3)
     assert first.iterations == 1  # the budget stops it after one round
-    moved, _ = window(STRAIGHT + [first.actions[0, 1], first.actions[0, 2], 0.0])
-    second = planner.plan(moved, actions, goal, held=3)
-    # the previous plan, shifted by the executed action, is the first candidate of the next one
-    assert second.cost <= ShapeCost()(torch.as_tensor(first.predicted[None, 1:]), torch.as_tensor(goal).float())[0]
+    headings = np.arctan2(first.actions[:, 2], first.actions[:, 1])
+    shifted = planner._initial_mean(4).numpy()  # the next plan starts from this one, one action on
+    assert np.allclose(np.exp(1j * shifted), np.exp(1j * np.r_[headings[1:], headings[-1]]), atol=1e-5)
+    planner.reset()
+    assert not planner._initial_mean(4).any()  # a new goal starts afresh
 
 
 @pytest.fixture(scope="module")

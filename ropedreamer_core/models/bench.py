@@ -174,9 +174,9 @@ def benchmark_model(
         fast.warm_up(BATCH)
         many, many_fast = eager.observe(points, still), fast.observe(points, still)
         result["batched_gflops_eager"] = measure_cost(lambda: eager.forecast(many, plans)).matrix_flops / 1e9
-        fast._fast.compile = False  # the same products, seen one by one outside the compiled graph
+        compiled, fast._fast.compile = fast._fast.compile, False  # the same products, seen one by one
         result["batched_gflops_fast"] = measure_cost(lambda: fast.forecast(many_fast, plans)).matrix_flops / 1e9
-        fast._fast.compile = True
+        fast._fast.compile = compiled
         runs = max(3, repeats // 4)
         result["batched_ms_eager"] = 1e3 * median_seconds(lambda: eager.forecast(many, plans), runs, 1)
         result["batched_ms_fast"] = 1e3 * median_seconds(lambda: fast.forecast(many_fast, plans), runs, 1)
@@ -187,7 +187,8 @@ def with_floors(result: dict, limits: dict[str, float]) -> dict:
     """``result`` plus the floor [ms] of each timed figure (module docstring)."""
     fp32, bandwidth = limits["matmul_gflops_fp32"], limits["gemv_gbs_all"]
     bf16 = limits["matmul_gflops_bf16"] if fast_dtype(torch.device("cpu")) == torch.bfloat16 else fp32
-    fast_peak = fp32 if result["fast_path"].startswith("PyTorch fp32") else bf16
+    path = result["fast_path"]  # bf16 products: the native kernel's plan gates, autocast; else fp32
+    fast_peak = bf16 if path.startswith("native") or path.endswith("bf16 autocast") else fp32
     floors = {
         "forecast50_floor_ms_eager": FORECAST_STEPS
         * (result["step_vector_mb"] / bandwidth + result["step_mflops"] / fp32),

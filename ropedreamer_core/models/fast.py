@@ -16,7 +16,10 @@ all). What each family gets was chosen by measurement (``ropedreamer bench-model
 - **One-step baselines**: IN-BiLSTM's own rollout under bf16 autocast on AMX/CUDA; GA-Net's in
   fp32 (bf16 measured no faster and less accurate; nothing faster found yet).
 
-Every path stays within 0.5 mm RMSE of the fp32 eager forecast (``tests/test_fast_path.py``).
+The RSSM paths stay within 0.5 mm RMSE of the fp32 eager forecast on the shipped checkpoint
+(``tests/test_fast_path.py``); the one-step baselines' path is checked on tiny random models
+only (within 2% of the states' scale). A fast path holds copies of the weights folded when it
+was built: build a new one (a new :class:`Forecaster`) after changing the model's weights.
 """
 
 from __future__ import annotations
@@ -248,6 +251,8 @@ class RSSMFastPath:
     def _compiled_step(self, *args):
         """:meth:`_step` through ``torch.compile`` (inductor, frozen weights; one compilation per
         batch size, ~6 s on 2 cores for RopeDreamer-Res S); :meth:`_step` itself when compiling fails."""
+        if not self.compile:  # it failed earlier in this rollout
+            return self._step(*args)
         if self._compiled is None:
             self._compiled = torch.compile(self._step, dynamic=False, options={"freezing": True})
         try:
@@ -289,7 +294,7 @@ class RSSMFastPath:
 
     def _plan_gates(self, moves: torch.Tensor) -> torch.Tensor:
         """The GRU input gates ``(H, 3 d_rnn)`` of a whole plan ``moves (H, 3)``, one product
-        (bf16 where the hardware has fast bf16, as at every batch size of this path)."""
+        (bf16 where the hardware has fast bf16: its H rows make it a matrix product)."""
         hidden = F.elu(self.actions.hidden(moves[:, 1:]))
         product = F.linear(hidden.to(self._gate_weight.dtype), self._gate_weight).float()
         return (self.actions.table[moves[:, 0].long()] + product).contiguous()

@@ -102,7 +102,7 @@ class Forecaster:
         """Open-loop forecast of ``plan (B, H, 3)`` after the warm-up: points ``(B, H, L, 3)`` [m].
 
         ``steps`` (indices into the plan's H steps, e.g. ``[-1]`` for the last) decodes only those:
-        ``(B, len(steps), L, 3)``; models that can (the paper's RSSM) skip decoding the others."""
+        ``(B, len(steps), L, 3)``; the fast path of the paper's RSSM skips decoding the others."""
         return self.io.decode(self._rollout(belief, plan, steps), belief.frame)
 
     @torch.no_grad()

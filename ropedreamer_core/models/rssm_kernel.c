@@ -10,8 +10,9 @@
  *   latent chain (main thread):  h_{t+1} = GRU(h_t, z_t, a_t),  z_{t+1} = prior mean(h_{t+1})
  *   state chain (second thread): s_{t+1} = step_state(h_{t+1}, z_{t+1}, s_t, a_t)
  *
- * The latent chain never reads the rope, so the state chain follows one step behind and each
- * thread keeps its own weights in its own core's cache. Both chains compute exactly what the
+ * The latent chain never reads the rope, so the state chain follows one step behind, each thread
+ * streaming only its own chain's weights (threads are not pinned; on 2 cores the OS keeps them
+ * apart). Both chains compute exactly what the
  * PyTorch modules compute (rssm.py, residual_rssm.py), up to rounding.
  *
  * Layout: every matrix is row-major (n_out, ld) with ld = n_in rounded up to 16 and zero columns
@@ -225,7 +226,7 @@ static void state_chain(Rollout *r) {
     memcpy(s, r->s0, dim * sizeof(float));
     for (int t = 0; t < r->steps; t++) {
         const float *action = r->actions + 3 * t;
-        const int held = (int)action[0]; /* checked by rssm_rollout */
+        const int held = (int)action[0]; /* the caller (fast.py) checked it is on the rope */
         /* the embedding does not need the latent: computed before waiting for it */
         gemv(&net->encoder, s, e1, 0);
         elu(e1, width);

@@ -78,7 +78,7 @@ def _wrap(angle: torch.Tensor) -> torch.Tensor:
 class CEMPlanner:
     """CEM over a forecaster's batched rollouts (module docstring). ``forecaster`` needs
     ``observe`` and ``forecast`` (:class:`~ropedreamer_core.models.forecaster.Forecaster`, or a
-    reference such as :class:`~ropedreamer_core.planning.baselines.HoldLastState`)."""
+    reference such as :class:`~ropedreamer_core.planning.policies.HoldLastState`)."""
 
     def __init__(self, forecaster, config: PlannerConfig | None = None, cost: ShapeCost | None = None):
         self.forecaster = forecaster
@@ -125,7 +125,7 @@ class CEMPlanner:
         )
         many = belief.expand(c.samples)
         goal_t = torch.as_tensor(goal, dtype=torch.float32)
-        current_cost = float(self.cost.distance(torch.as_tensor(points[-1], dtype=torch.float32), goal_t))
+        current_cost = self.cost.of_rope(torch.as_tensor(points[-1], dtype=torch.float32), goal_t)
         mean, std = self._initial_mean(horizon), torch.full((horizon,), c.initial_std_rad)
         if self._previous is not None:
             std = std / 2

@@ -29,6 +29,14 @@ class ShapeCost:
         """Mean point distance [m] of ropes ``points (..., L, 3)`` to ``goal (L, 3)``: ``(...)``."""
         return torch.linalg.vector_norm(points - goal, dim=-1).mean(-1)
 
+    def of_rope(self, points: torch.Tensor, goal: torch.Tensor) -> float:
+        """The score of staying: rope ``points (L, 3)`` [m] as it is, no action (distance and
+        Gauss-code terms)."""
+        score = float(self.distance(points, goal))
+        if self.topology_weight and gauss_code(points.numpy()) != gauss_code(goal.numpy()):
+            score += self.topology_weight
+        return score
+
     def __call__(self, predicted: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Scores ``(N,)`` [m] and best steps ``(N,)`` (0-based) of forecasts ``predicted (N, H, L, 3)``."""
         steps = torch.arange(1, predicted.shape[1] + 1, dtype=predicted.dtype)

@@ -6,7 +6,10 @@ point, latched). For each goal it plans with the CEM planner of ``ropedreamer_co
 over a checkpoint's fast forecasts and publishes plans on ``rope/action``, labelled
 ``plan G<goal>-<k>``: only the first action (``publish:=first``, the default: the sim executes
 it and the planner replans from the rope that follows) or the whole plan (``publish:=whole``: the
-sim starts it, and the next plan, made from the rope after its first action, preempts the rest).
+planner replans from the rope its last row produced). It plans from the state the sim reports
+as the result of its plan's last executed row. A plan of which nothing executes within
+``plan_timeout_s`` (the sim refused it, another plan replaced it, a reset dropped it) is
+reported, and the planner plans again from the newest rope.
 
 It stops, and says why on ``rope/plan/status`` (std_msgs/String) and in the log, when the rope's
 RMSE to the goal is at most ``goal_tolerance_m`` ("reached"), when no plan is expected to bring
@@ -17,6 +20,8 @@ keeps serving.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import torch
@@ -49,6 +54,7 @@ PARAMS = (
     Param("goal_tolerance_m", 0.02, "RMSE to the goal that counts as reached [m]", low=0.0, runtime=True),
     Param("max_actions", 100, "actions per goal before giving up", low=1, high=1_000_000, runtime=True),
     Param("publish", "first", "what to publish per decision", choices=("first", "whole"), runtime=True),
+    Param("plan_timeout_s", 5.0, "replan when the sim has not executed a plan within this [s]", low=0.1, runtime=True),
     Param("warmup", 5, "observed steps filtered into the model's state", low=1, high=1000),
     Param("link_tolerance", 0.1, "relative link-length error accepted in states and goals", low=0.0, high=1.0),
     Param("threads", 2, "inference threads", low=1, high=256),
@@ -62,6 +68,7 @@ class PlannerNode(Node):
         super().__init__("rope_planner")
         p = declare(self, PARAMS, lambda name, value: setattr(self, name, value))
         self.goal_tolerance_m, self.max_actions, self.publish = p["goal_tolerance_m"], p["max_actions"], p["publish"]
+        self.plan_timeout_s = p["plan_timeout_s"]
         self.link_tolerance, self.frame_id = p["link_tolerance"], p["frame_id"]
         torch.set_num_threads(p["threads"])
         checkpoint, _ = load_node_checkpoint(p["checkpoint"])
@@ -82,8 +89,11 @@ class PlannerNode(Node):
         self.held_segment: int | None = None
         self.goal: np.ndarray | None = None
         self.goals = 0  # goals received (plan ids G<goal>-<k>)
-        self.used = 0  # actions published for the current goal
-        self.awaiting: str | None = None  # the plan whose first action the sim has not executed yet
+        self.used = 0  # actions of the current goal's plans the sim executed
+        self.sent = 0  # plans published for the current goal (plan ids G<goal>-<sent>)
+        # what the next decision waits for: (plan id, its last row, when published, the stamp of the
+        # state that row produced once it executed); None: nothing
+        self.awaiting: tuple[str, int, float, object] | None = None
         i = interfaces
         self.action_pub = self.create_publisher(Float64MultiArray, i.ACTION.name, qos_of(i.ACTION))
         self.status_pub = self.create_publisher(String, i.PLAN_STATUS.name, qos_of(i.PLAN_STATUS))
@@ -113,7 +123,7 @@ class PlannerNode(Node):
         goal = self._rope(data, f"goal on {self.resolve_topic_name(interfaces.GOAL.name)}")
         if goal is None:
             return
-        self.goal, self.used, self.awaiting = goal, 0, None
+        self.goal, self.used, self.sent, self.awaiting = goal, 0, 0, None
         self.goals += 1
         self.planner.reset()
         self._status(f"goal {self.goals} received")
@@ -130,8 +140,20 @@ class PlannerNode(Node):
             return
         for note in self.history.add_action(executed):
             self.get_logger().warning(note)
-        if executed.plan is not None and executed.plan == self.awaiting:
-            self.awaiting = None  # the state that follows is the one to plan from
+        if self.awaiting is None:
+            return
+        identity, last_row, published, _ = self.awaiting
+        if executed.plan == identity:
+            self.used += 1
+            if executed.step == last_row and executed.result is None:  # a state we cannot name: the next
+                self.awaiting = None
+                self._decide()
+            elif executed.step == last_row:  # plan from the state this row produced
+                self.awaiting = (identity, last_row, published, executed.result)
+                self._arrived(self.history.window().stamp if self.history.ready else None)
+        elif executed.reset:
+            self._status(f"plan {identity} dropped by a reset of the rope: planning again")
+            self.awaiting = None
 
     def on_state(self, data: bytes) -> None:
         rope = self._rope(data, f"state on {self.resolve_topic_name(interfaces.STATE.name)}")
@@ -140,18 +162,32 @@ class PlannerNode(Node):
         stamp = decode_pose_array(data).stamp
         for note in self.history.add_state(rope, stamp):
             self.get_logger().warning(note)
+        self._arrived(stamp)
+
+    def _arrived(self, stamp) -> None:
+        """Decide, now that the state with ``stamp`` is the window's newest (it may be the awaited one)."""
+        if self.awaiting is not None and self.awaiting[3] is not None and self.awaiting[3] == stamp:
+            self.awaiting = None
         self._decide()
 
     def _decide(self) -> None:
         """Plan and publish the next action, unless there is nothing to do yet."""
-        if self.goal is None or self.awaiting is not None or not self.history.ready or self.held_segment is None:
+        if self.goal is None or not self.history.ready or self.held_segment is None:
             return
+        if self.awaiting is not None:
+            identity, _, published, _ = self.awaiting
+            if time.monotonic() - published < self.plan_timeout_s:
+                return
+            self._status(f"plan {identity}: nothing came of it within {self.plan_timeout_s:g} s: planning again")
+            self.awaiting = None
         window = self.history.window()
         error_mm = float(rmse_mm(window.states[-1], self.goal))
         if error_mm <= 1e3 * self.goal_tolerance_m:
             return self._finish(f"goal {self.goals} reached: RMSE {error_mm:.1f} mm after {self.used} actions")
         if self.used >= self.max_actions:
             return self._finish(f"goal {self.goals}: gave up after {self.used} actions, RMSE {error_mm:.1f} mm")
+        if self.publish == "whole":
+            self.planner.reset()  # the warm start assumes one executed action since the last plan
         plan = self.planner.plan(
             window.states, window.actions, self.goal, self.held_segment, max_actions=self.max_actions - self.used
         )
@@ -160,10 +196,10 @@ class PlannerNode(Node):
                 f"goal {self.goals} stopped: no plan is expected to bring the rope closer (RMSE {error_mm:.1f} mm "
                 f"after {self.used} actions)"
             )
-        identity = f"G{self.goals}-{self.used}"
-        rows = plan.actions[:1] if self.publish == "first" else plan.actions
-        self.awaiting = identity
-        self.used += 1
+        identity = f"G{self.goals}-{self.sent}"
+        self.sent += 1
+        rows = plan.actions[:1] if self.publish == "first" else plan.actions[: self.max_actions - self.used]
+        self.awaiting = (identity, len(rows) - 1, time.monotonic(), None)
         self.action_pub.publish(encode_action_plan(rows, f"plan {identity}"))
         self.marker_pub.publish(
             encode_plan_markers(self.goal, plan.predicted[plan.best_step], stamp_of(self), self.frame_id)

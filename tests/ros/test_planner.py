@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+import time
 
 import numpy as np
 from test_nodes import Probe
@@ -53,6 +54,9 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
         PoseArray, "/rope/goal", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     )
     probe.wait_for_subscribers("/rope/goal", 1)
+    for topic in ("/rope/executed_action", "/rope/plan/status"):  # matched before anything is sent
+        probe.spin_until(lambda: probe.node.count_publishers(topic) >= 1, what=f"a publisher of {topic}")
+    probe.spin_until(lambda: len(probe.states) > 0, what="a state from the sim")
 
     def publish(points: np.ndarray) -> None:
         goals.publish(encode_pose_array(points))
@@ -75,10 +79,35 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
     assert statuses[0] == "goal 1 received"
     assert any(s.startswith("planning: plan G1-0") for s in statuses)
     assert "plan G1-0 step 0" in " ".join(labels)  # the sim executed the planner's first plan
-    probe.spin_until(lambda: len(probe.states) > 0, what="a state")
     probe.states.clear()
     probe.spin_until(lambda: len(probe.states) > 0, what="the rope after the end")
     final_mm = float(rmse_mm(probe.states[-1].positions, goal))
     assert final_mm < 0.5 * start_mm, (start_mm, final_mm, statuses)
     assert planner.stop() == 0 and sim.stop() == 0
     assert "Traceback" not in planner.log()
+
+
+def test_a_plan_nothing_comes_of_is_reported_and_planned_again(start_node, ros_context):
+    """No sim executes the plan (a refused or replaced plan looks the same): after plan_timeout_s
+    the planner says so and plans again, instead of waiting for ever."""
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import Int32
+
+    start, goal = _goal()
+    planner = start_node("planner", samples=64, horizon=4, iterations=2, plan_timeout_s=0.5)
+    planner.wait_for_log("waiting for a goal", timeout_s=120)
+    probe = Probe(ros_context)
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    probe.node.create_publisher(Int32, "/rope/held_segment", latched).publish(Int32(data=HELD))
+    probe.node.create_publisher(PoseArray, "/rope/goal", latched).publish(encode_pose_array(goal))
+    probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the planner's
+    deadline = time.monotonic() + 60
+    while planner.log().count("planning: plan") < 2:  # the rope never moves: no sim runs the plans
+        assert time.monotonic() < deadline, planner.log()
+        probe.fake_states.publish(encode_pose_array(start))
+        probe.spin_until(lambda: True)
+        time.sleep(0.2)
+    assert "plan G1-0: nothing came of it within 0.5 s: planning again" in planner.log()
+    assert "planning: plan G1-1" in planner.log()  # a new id, not the lost one again
+    assert planner.stop() == 0
