@@ -82,7 +82,7 @@ def run_demo(checkpoint: str, out: Path, k: int, seed: int) -> dict:
         spin_until(lambda: probe.count_subscribers(interfaces.GOAL.name) >= 2, "the planner and recorder")
         print("[2/4] goal published; the planner replans after every action ...", flush=True)
         goals.publish(encode_pose_array(goal))
-        done = ("reached", "stopped", "gave up")
+        done = ("reached", "stopped", "given up")
         spin_until(lambda: any(word in s for s in statuses for word in done), "the planner to finish")
         time.sleep(1.5)  # the last states reach the recorder
     finally:

@@ -13,7 +13,7 @@ reported, and the planner plans again from the newest rope.
 
 It stops, and says why on ``rope/plan/status`` (std_msgs/String) and in the log, when the rope's
 RMSE to the goal is at most ``goal_tolerance_m`` ("reached"), when no plan is expected to bring
-the rope closer ("stopped"), or after ``max_actions`` actions ("gave up"). ``rope/plan/markers``
+the rope closer ("stopped"), or after ``max_actions`` actions ("given up"). ``rope/plan/markers``
 shows the goal (green) and the rope the current plan is expected to reach (orange). A goal with
 the wrong number of points, NaN or links of the wrong length is refused with a warning; the node
 keeps serving.
@@ -185,7 +185,9 @@ class PlannerNode(Node):
         if error_mm <= 1e3 * self.goal_tolerance_m:
             return self._finish(f"goal {self.goals} reached: RMSE {error_mm:.1f} mm after {self.used} actions")
         if self.used >= self.max_actions:
-            return self._finish(f"goal {self.goals}: gave up after {self.used} actions, RMSE {error_mm:.1f} mm")
+            return self._finish(
+                f"goal {self.goals} given up after {self.used} actions (max_actions), RMSE {error_mm:.1f} mm"
+            )
         if self.publish == "whole":
             self.planner.reset()  # the warm start assumes one executed action since the last plan
         plan = self.planner.plan(

@@ -75,7 +75,7 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
     assert not statuses  # none of them became a goal
 
     publish(goal)
-    probe.spin_until(lambda: any(re.match(r"goal 1 (reached|stopped|gave up)", s) for s in statuses), 180, "the end")
+    probe.spin_until(lambda: any(re.match(r"goal 1 (reached|stopped|given up)", s) for s in statuses), 180, "the end")
     assert statuses[0] == "goal 1 received"
     assert any(s.startswith("planning: plan G1-0") for s in statuses)
     assert "plan G1-0 step 0" in " ".join(labels)  # the sim executed the planner's first plan
@@ -83,8 +83,31 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
     probe.spin_until(lambda: len(probe.states) > 0, what="the rope after the end")
     final_mm = float(rmse_mm(probe.states[-1].positions, goal))
     assert final_mm < 0.5 * start_mm, (start_mm, final_mm, statuses)
+
+    # publish:=whole (a runtime parameter): whole plans, the next one planned after the last row ran
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = probe.node.create_client(SetParameters, "/rope_planner/set_parameters")
+    assert client.wait_for_service(timeout_sec=15)
+    future = client.call_async(
+        SetParameters.Request(parameters=[Parameter("publish", value="whole").to_parameter_msg()])
+    )
+    probe.spin_until(future.done, what="set_parameters")
+    assert future.result().results[0].successful
+    publish(start)  # back to the start rope
+    try:
+        probe.spin_until(lambda: any(re.match(r"goal 2 (reached|stopped|given up)", s) for s in statuses), 60, "goal 2")
+    except AssertionError:
+        raise AssertionError((statuses, planner.log()[-2500:], sim.log()[-1500:])) from None
+    executed = " ".join(labels)
+    assert "plan G2-0 step 1" in executed  # more than its first row ran
+    rows = len(re.findall(r"plan G2-0 step \d+", executed))
+    later = [s for s in statuses if s.startswith("planning: plan G2-1")]
+    assert not later or rows >= 2  # the second plan came only after the first one's rows had run
     assert planner.stop() == 0 and sim.stop() == 0
     assert "Traceback" not in planner.log()
+    probe.node.destroy_node()  # its latched goal must not reach the next test's planner
 
 
 def test_a_plan_nothing_comes_of_is_reported_and_planned_again(start_node, ros_context):
@@ -111,3 +134,4 @@ def test_a_plan_nothing_comes_of_is_reported_and_planned_again(start_node, ros_c
     assert "plan G1-0: nothing came of it within 0.5 s: planning again" in planner.log()
     assert "planning: plan G1-1" in planner.log()  # a new id, not the lost one again
     assert planner.stop() == 0
+    probe.node.destroy_node()
