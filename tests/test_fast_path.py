@@ -115,7 +115,7 @@ def test_without_a_compiler_the_fast_path_falls_back_to_pytorch(
 
 
 @pytest.mark.skipif(
-    platform.machine() != "x86_64" or "avx512f" not in native._cpu_flags().split(),
+    platform.machine() != "x86_64" or "avx512f" not in native.cpu_flags().split(),
     reason="compares the AVX-512 build with the portable one: needs an x86-64 CPU with AVX-512",
 )
 def test_the_portable_c_path_matches_the_avx512_one(fresh_kernel_cache, monkeypatch, shipped, short_trajectory):

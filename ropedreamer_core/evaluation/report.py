@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import statistics
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -31,6 +29,7 @@ from ropedreamer_core.evaluation.metrics import (
 )
 from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, open_loop_forecasts, reconstructions, rollout_starts
 from ropedreamer_core.evaluation.physics import physics_forecasts, scene_of
+from ropedreamer_core.models.bench import median_seconds
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.registry import FAMILIES, family_of, parameter_count
@@ -48,14 +47,7 @@ def step_latency_ms(forecaster: Forecaster, states: np.ndarray, actions: np.ndar
     """Median wall time of one forecast step at batch 1 (decoded to rope points), warm."""
     latent = forecaster.observe(states[:1, :WARMUP], actions[:1, : WARMUP - 1])
     plan = actions[:1, WARMUP - 1 : WARMUP]
-    for _ in range(20):
-        forecaster.forecast(latent, plan)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        forecaster.forecast(latent, plan)
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_seconds(lambda: forecaster.forecast(latent, plan), repeats, warmup=20)
 
 
 def forecast_metrics(predicted: np.ndarray, truth: np.ndarray, crossing: np.ndarray) -> dict:

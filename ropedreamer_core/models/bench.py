@@ -135,10 +135,8 @@ def _inputs(n_segments: int, link_m: float, batch: int, steps: int, seed: int = 
     return points, still, plan
 
 
-def benchmark_model(
-    name: str, checkpoint: str | None = None, repeats: int = 20, batched: bool | None = None
-) -> dict[str, float | str]:
-    """The figures of one model (module docstring); ``batched`` defaults to the RSSMs only."""
+def benchmark_model(name: str, checkpoint: str | None = None, repeats: int = 20) -> dict[str, float | str]:
+    """The figures of one model (module docstring); the batched rollout for the RSSMs only."""
     if checkpoint:
         from ropedreamer_core.models.checkpoint import load_checkpoint
 
@@ -169,7 +167,7 @@ def benchmark_model(
         result["fast_step_mflops"] = fast_cost.matrix_flops / FORECAST_STEPS / 1e6
     result["forecast50_ms_eager"] = 1e3 * median_seconds(lambda: eager.forecast(belief, plan), repeats)
     result["forecast50_ms_fast"] = 1e3 * median_seconds(lambda: fast.forecast(fast_belief, plan), repeats)
-    if batched if batched is not None else isinstance(model, RSSM):
+    if isinstance(model, RSSM):
         points, still, plans = _inputs(c.n_segments, c.link_length_m, BATCH, BATCH_STEPS)
         fast.warm_up(BATCH)
         many, many_fast = eager.observe(points, still), fast.observe(points, still)

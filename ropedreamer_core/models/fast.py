@@ -2,7 +2,7 @@
 
 :func:`fast_path` wraps a trained model (eval mode) in an object with the model's
 ``rollout(start, actions)`` signature plus ``steps`` (the forecast steps a caller wants, default
-all). What each family gets was chosen by measurement (``ropedreamer bench-model --paths``):
+all). What each family gets was chosen by measurement (``ropedreamer bench-model``):
 
 - **RSSMs at batch 1** (a forecast for one plan): the whole rollout in one call of the native
   kernel (``rssm_kernel.c``: fp16 weights, fp32 arithmetic, no Python per step; RopeDreamer-Res
@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import functools
 import logging
 from typing import NamedTuple
 
@@ -43,14 +42,9 @@ BF16_MIN_BATCH = 64
 cast costs more than it saves."""
 
 
-@functools.lru_cache(maxsize=None)
 def cpu_has_amx_bf16() -> bool:
     """True when the CPU advertises AMX bf16 tiles (``amx_bf16`` in /proc/cpuinfo)."""
-    try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            return any(line.startswith("flags") and "amx_bf16" in line.split() for line in cpuinfo)
-    except OSError:
-        return False
+    return "amx_bf16" in native.cpu_flags().split()
 
 
 def fast_dtype(device: torch.device) -> torch.dtype:
@@ -113,10 +107,12 @@ def _fold_actions(model: RSSM) -> _FoldedActions:
     return _FoldedActions(table.float(), model.displacement_encoder[0], folded.float())
 
 
-def _gates(actions: _FoldedActions, moves: torch.Tensor) -> torch.Tensor:
-    """:meth:`RSSM.action_gates` of ``moves (..., 3)`` through the folded weights."""
+def _gates(actions: _FoldedActions, moves: torch.Tensor, folded: torch.Tensor | None = None) -> torch.Tensor:
+    """:meth:`RSSM.action_gates` of ``moves (..., 3)`` through the folded weights (``folded``: a
+    copy of ``actions.folded`` in another dtype to run the product in; the result is float32)."""
+    folded = actions.folded if folded is None else folded
     hidden = F.elu(actions.hidden(moves[..., 1:]))
-    return actions.table[moves[..., 0].long()] + F.linear(hidden, actions.folded)
+    return actions.table[moves[..., 0].long()] + F.linear(hidden.to(folded.dtype), folded).float()
 
 
 class _Weights:
@@ -144,12 +140,11 @@ class _Weights:
 class RSSMFastPath:
     """Fast rollouts of an :class:`RSSM` or :class:`ResidualRSSM` (see the module docstring).
 
-    ``native_kernel=False`` skips the kernel (the PyTorch path at every batch size); ``threads`` is
-    the kernel's thread count (default ``torch.get_num_threads()``); ``compile=False`` keeps large
-    batches out of ``torch.compile``.
+    ``threads`` is the kernel's thread count (default ``torch.get_num_threads()``);
+    ``compile=False`` keeps large batches out of ``torch.compile``.
     """
 
-    def __init__(self, model: RSSM, native_kernel: bool = True, threads: int | None = None, compile: bool = True):
+    def __init__(self, model: RSSM, threads: int | None = None, compile: bool = True):
         self.model = model.eval()
         self.compile = compile
         self._compiled = None
@@ -160,7 +155,7 @@ class RSSMFastPath:
         with torch.no_grad():
             self.actions = _fold_actions(model)
             self.folded = _fold(model) if self.residual else None
-            self.library = native.load() if native_kernel and device.type == "cpu" else None
+            self.library = native.load() if device.type == "cpu" else None
             if self.library is not None:
                 self._structs = self._native_structs()
                 self._gate_weight = self.actions.folded.to(self.dtype)
@@ -275,7 +270,9 @@ class RSSMFastPath:
         segments = moves[:, 0]
         if not bool(((segments >= 0) & (segments < c.n_segments)).all()):
             raise ValueError(f"an action holds a segment outside 0..{c.n_segments - 1}")
-        gates = self._plan_gates(moves)
+        # the whole plan's gates in one product (bf16 where the hardware has fast bf16: its H rows
+        # make it a matrix product)
+        gates = _gates(self.actions, moves, self._gate_weight).contiguous()
         h0, z0 = start.h[0].float().contiguous(), start.z[0].float().contiguous()
         s0 = start.state[0].float().contiguous() if self.residual else None
         hs, zs = torch.empty(horizon, c.d_rnn), torch.empty(horizon, c.d_z)
@@ -291,13 +288,6 @@ class RSSMFastPath:
         if self.residual:
             return _select(states[None], steps)
         return self.model.decode_pred(_select(hs[None], steps), _select(zs[None], steps))
-
-    def _plan_gates(self, moves: torch.Tensor) -> torch.Tensor:
-        """The GRU input gates ``(H, 3 d_rnn)`` of a whole plan ``moves (H, 3)``, one product
-        (bf16 where the hardware has fast bf16: its H rows make it a matrix product)."""
-        hidden = F.elu(self.actions.hidden(moves[:, 1:]))
-        product = F.linear(hidden.to(self._gate_weight.dtype), self._gate_weight).float()
-        return (self.actions.table[moves[:, 0].long()] + product).contiguous()
 
 
 @contextlib.contextmanager
@@ -325,10 +315,10 @@ class OneStepFastPath:
             return _select(self.model.rollout(start, actions).float(), steps)
 
 
-def fast_path(model: torch.nn.Module, native_kernel: bool = True) -> RSSMFastPath | OneStepFastPath:
+def fast_path(model: torch.nn.Module) -> RSSMFastPath | OneStepFastPath:
     """The fast path of ``model`` (any registered family)."""
     if isinstance(model, RSSM):
-        return RSSMFastPath(model, native_kernel)
+        return RSSMFastPath(model)
     # GA-Net: bf16 was slower than fp32 here (269 vs 264 ms per 50-step forecast) and off by
     # more than the accuracy budget; IN-BiLSTM: 2.3x faster in bf16 (769 vs 1778 ms).
     return OneStepFastPath(model, bf16=isinstance(model, INBiLSTM))

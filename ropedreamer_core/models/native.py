@@ -66,7 +66,9 @@ def _compiler() -> str:
     return os.environ.get("CC", "gcc")
 
 
-def _cpu_flags() -> str:
+@functools.lru_cache(maxsize=None)
+def cpu_flags() -> str:
+    """The CPU's feature line of /proc/cpuinfo (``flags`` on x86, ``Features`` on Arm); empty if unreadable."""
     try:
         with open("/proc/cpuinfo") as cpuinfo:
             return next((line for line in cpuinfo if line.startswith(("flags", "Features"))), "")
@@ -103,7 +105,7 @@ def load() -> ctypes.CDLL | None:
     """The compiled kernel, building it on first use; ``None`` when it cannot be built or loaded."""
     key = hashlib.sha256(
         b"\0".join(
-            [SOURCE.read_bytes(), _compiler().encode(), " ".join(_flags()).encode(), _cpu_flags().encode()]
+            [SOURCE.read_bytes(), _compiler().encode(), " ".join(_flags()).encode(), cpu_flags().encode()]
             + [platform.machine().encode()]
         )
     ).hexdigest()[:16]

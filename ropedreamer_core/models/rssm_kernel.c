@@ -151,16 +151,21 @@ typedef struct {
     _Atomic int arrivals; /* barrier arrivals so far, all threads together */
 } LatentWork;
 
-static void barrier(LatentWork *w, int *passed, int parts) {
-    if (parts == 1) return;
-    const int target = parts * ++*passed;
-    atomic_fetch_add_explicit(&w->arrivals, 1, memory_order_acq_rel);
-    for (int spins = 0; atomic_load_explicit(&w->arrivals, memory_order_acquire) < target; spins++) {
+/* Spin (then yield) until ``counter`` reaches ``target``; the acquire pairs with the writer's release. */
+static void wait_at_least(_Atomic int *counter, int target) {
+    for (int spins = 0; atomic_load_explicit(counter, memory_order_acquire) < target; spins++) {
         if (spins > 2000) sched_yield();
 #if defined(__x86_64__)
         else __builtin_ia32_pause();
 #endif
     }
+}
+
+static void barrier(LatentWork *w, int *passed, int parts) {
+    if (parts == 1) return;
+    const int target = parts * ++*passed;
+    atomic_fetch_add_explicit(&w->arrivals, 1, memory_order_acq_rel);
+    wait_at_least(&w->arrivals, target);
 }
 
 #define SHARE(n, part, parts) ((n) * (part) / (parts))
@@ -204,14 +209,6 @@ static void latent_chain(Rollout *r, LatentWork *w, int part, int parts) {
     }
 }
 
-static void wait_for(Rollout *r, int steps) {
-    for (int spins = 0; atomic_load_explicit(&r->ready, memory_order_acquire) < steps; spins++) {
-        if (spins > 2000) sched_yield();
-#if defined(__x86_64__)
-        else __builtin_ia32_pause();
-#endif
-    }
-}
 
 static void state_chain(Rollout *r) {
     const StateNet *net = r->state;
@@ -230,7 +227,7 @@ static void state_chain(Rollout *r) {
         /* the embedding does not need the latent: computed before waiting for it */
         gemv(&net->encoder, s, e1, 0);
         elu(e1, width);
-        wait_for(r, t + 1);
+        wait_at_least(&r->ready, t + 1);
         memcpy(h, r->h_out + (size_t)t * latent->d_rnn, latent->d_rnn * sizeof(float));
         memcpy(z, r->z_out + (size_t)t * latent->d_z, latent->d_z * sizeof(float));
         gemv(&net->pre_h, h, x1, 0);

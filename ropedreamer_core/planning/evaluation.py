@@ -21,11 +21,11 @@ from typing import Callable, Mapping
 import numpy as np
 
 from ropedreamer_core.evaluation.metrics import rmse_mm
+from ropedreamer_core.evaluation.open_loop import WARMUP
 from ropedreamer_core.sim import RopeSimulator
 from ropedreamer_core.sim.protocol import sample_trajectory_plan
 from ropedreamer_core.sim.simulator import SimulationUnstable
 
-WARMUP_STATES = 5
 THRESHOLDS_MM = (20, 30, 40)
 
 
@@ -46,22 +46,22 @@ def make_episode(sim: RopeSimulator, k: int, seed: int) -> Episode:
     """A random episode with a K-action goal (module docstring)."""
     rng = np.random.default_rng(seed)
     for attempt in range(10):
-        plan = sample_trajectory_plan(rng, sim.scene.n_segments, WARMUP_STATES - 1 + k)
+        plan = sample_trajectory_plan(rng, sim.scene.n_segments, WARMUP - 1 + k)
         try:
             sim.reset()
             sim.grasp(plan.grasp_segment)
             points = [sim.points()]
-            for segment, dx, dy in plan.actions[: WARMUP_STATES - 1]:
+            for segment, dx, dy in plan.actions[: WARMUP - 1]:
                 sim.apply_action(int(segment), float(dx), float(dy))
                 points.append(sim.points())
             start = sim.physics_state()
-            for segment, dx, dy in plan.actions[WARMUP_STATES - 1 :]:
+            for segment, dx, dy in plan.actions[WARMUP - 1 :]:
                 sim.apply_action(int(segment), float(dx), float(dy))
         except SimulationUnstable:
             continue
         return Episode(
-            k, start, np.array(points), plan.actions[: WARMUP_STATES - 1].copy(), sim.points(),
-            plan.actions[WARMUP_STATES - 1 :].copy(), plan.grasp_segment,
+            k, start, np.array(points), plan.actions[: WARMUP - 1].copy(), sim.points(),
+            plan.actions[WARMUP - 1 :].copy(), plan.grasp_segment,
         )  # fmt: skip
     raise RuntimeError(f"episode seed {seed}: the physics failed 10 times")
 
@@ -85,7 +85,7 @@ def run_episode(sim: RopeSimulator, episode: Episode, controller) -> Outcome:
     times, used, unstable = [], 0, False
     for _ in range(2 * episode.k):
         action, seconds = controller.act(
-            np.array(points[-WARMUP_STATES:]), np.array(actions[-(WARMUP_STATES - 1) :]), episode.goal,
+            np.array(points[-WARMUP:]), np.array(actions[-(WARMUP - 1) :]), episode.goal,
             episode.held, 2 * episode.k - used,
         )  # fmt: skip
         times.append(seconds)

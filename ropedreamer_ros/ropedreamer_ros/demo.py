@@ -31,6 +31,17 @@ class DemoError(Exception):
     pass
 
 
+def spin_until(node, condition: Callable[[], bool], what: str, timeout_s: float = 120.0) -> None:
+    """Spin ``node`` until ``condition()``; :class:`DemoError` naming ``what`` after ``timeout_s``."""
+    import rclpy
+
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise DemoError(f"timed out waiting for {what}")
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
 def start_node(executable: str, params: dict, out: Path) -> tuple[subprocess.Popen, Path]:
     """Start an installed node, its log in ``out/<executable>.log``."""
     log = out / f"{executable}.log"
@@ -119,13 +130,6 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     probe.create_subscription(PoseArray, interfaces.STATE.name, lambda b: None, 10, raw=True)
     plans = probe.create_publisher(Float64MultiArray, interfaces.ACTION.name, 10)
 
-    def spin_until(condition, what: str, timeout_s: float = 120.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not condition():
-            if time.monotonic() > deadline:
-                raise DemoError(f"timed out waiting for {what}")
-            rclpy.spin_once(probe, timeout_sec=0.05)
-
     def send(n: int) -> tuple[np.ndarray, float]:
         heading = rng.uniform(0.0, 2.0 * np.pi, n)
         plan = np.column_stack([np.full(n, grasp), 0.05 * np.cos(heading), 0.05 * np.sin(heading)])
@@ -139,23 +143,24 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
         wait_log(*nodes["sim"], "waiting for plans")
         wait_log(*nodes["predictor"], "first rope state received")
         spin_until(
+            probe,
             lambda: probe.count_subscribers(interfaces.ACTION.name) >= 3,
             f"the nodes to subscribe to {interfaces.ACTION.name}",
         )
         settle = time.monotonic() + 2.0  # let every node discover every other (the recorder must see all publishers)
-        spin_until(lambda: time.monotonic() > settle, "discovery")
+        spin_until(probe, lambda: time.monotonic() > settle, "discovery")
         print(f"[2/5] {WARMUP} warm-up actions, then a plan of {HORIZON} actions on segment {grasp} ...", flush=True)
         send(WARMUP)
-        spin_until(lambda: len(executed) >= WARMUP and len(forecasts) >= 1, "the warm-up actions")
+        spin_until(probe, lambda: len(executed) >= WARMUP and len(forecasts) >= 1, "the warm-up actions")
         time.sleep(1.0)  # the predictor has filtered the warm-up states
         plan, sent = send(HORIZON)
-        spin_until(lambda: len(forecasts) >= 2, "the forecast")
+        spin_until(probe, lambda: len(forecasts) >= 2, "the forecast")
         latency_ms = 1e3 * (forecasts[1][0] - sent)
         print(
             f"      forecast of {HORIZON} steps received {latency_ms:.0f} ms after the plan; executing it ...",
             flush=True,
         )
-        spin_until(lambda: len(executed) >= WARMUP + HORIZON, "the executed plan", timeout_s=300)
+        spin_until(probe, lambda: len(executed) >= WARMUP + HORIZON, "the executed plan", timeout_s=300)
         time.sleep(1.5)  # last states reach the recorder
     finally:
         probe.destroy_node()

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ropedreamer_core import interfaces
-from ropedreamer_ros.demo import DemoError, check_stopped, demo_main, start_node, stop_nodes, wait_log
+from ropedreamer_ros.demo import DemoError, check_stopped, demo_main, spin_until, start_node, stop_nodes, wait_log
 
 
 def make_goal(k: int, seed: int, n_segments: int) -> tuple[int, np.ndarray, np.ndarray]:
@@ -68,22 +68,15 @@ def run_demo(checkpoint: str, out: Path, k: int, seed: int) -> dict:
     )
     begin = time.perf_counter()
 
-    def spin_until(condition, what: str, timeout_s: float = 300.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not condition():
-            if time.monotonic() > deadline:
-                raise DemoError(f"timed out waiting for {what}")
-            rclpy.spin_once(probe, timeout_sec=0.05)
-
     try:
         wait_log(*nodes["recorder"], "recording")
         wait_log(*nodes["sim"], "waiting for plans")
         wait_log(*nodes["planner"], "waiting for a goal", timeout_s=180.0)
-        spin_until(lambda: probe.count_subscribers(interfaces.GOAL.name) >= 2, "the planner and recorder")
+        spin_until(probe, lambda: probe.count_subscribers(interfaces.GOAL.name) >= 2, "the planner and recorder")
         print("[2/4] goal published; the planner replans after every action ...", flush=True)
         goals.publish(encode_pose_array(goal))
         done = ("reached", "stopped", "given up")
-        spin_until(lambda: any(word in s for s in statuses for word in done), "the planner to finish")
+        spin_until(probe, lambda: any(word in s for s in statuses for word in done), "the planner to finish", 300.0)
         time.sleep(1.5)  # the last states reach the recorder
     finally:
         probe.destroy_node()

@@ -110,19 +110,21 @@ class PlannerNode(Node):
         self.get_logger().info(text)
         self.status_pub.publish(String(data=text))
 
-    def _rope(self, data: bytes, what: str) -> np.ndarray | None:
+    def _rope(self, data: bytes, what: str) -> tuple[np.ndarray, object] | None:
+        """Return the checked rope points ``(L, 3)`` [m] of PoseArray bytes and their stamp (None, logged, if bad)."""
         try:
-            return check_rope_state(
-                decode_pose_array(data).positions, self.n_points, self.link_length_m, self.link_tolerance
-            )
+            message = decode_pose_array(data)
+            positions = check_rope_state(message.positions, self.n_points, self.link_length_m, self.link_tolerance)
         except ValueError as error:
             self.get_logger().warning(f"ignored a {what}: {error}")
             return None
+        return positions, message.stamp
 
     def on_goal(self, data: bytes) -> None:
-        goal = self._rope(data, f"goal on {self.resolve_topic_name(interfaces.GOAL.name)}")
-        if goal is None:
+        received = self._rope(data, f"goal on {self.resolve_topic_name(interfaces.GOAL.name)}")
+        if received is None:
             return
+        goal = received[0]
         self.goal, self.used, self.sent, self.awaiting = goal, 0, 0, None
         self.goals += 1
         self.planner.reset()
@@ -145,21 +147,18 @@ class PlannerNode(Node):
         identity, last_row, published, _ = self.awaiting
         if executed.plan == identity:
             self.used += 1
-            if executed.step == last_row and executed.result is None:  # a state we cannot name: the next
-                self.awaiting = None
-                self._decide()
-            elif executed.step == last_row:  # plan from the state this row produced
-                self.awaiting = (identity, last_row, published, executed.result)
+            if executed.step == last_row:  # plan from the state this row produced (any, if it names none)
+                self.awaiting = None if executed.result is None else (identity, last_row, published, executed.result)
                 self._arrived(self.history.window().stamp if self.history.ready else None)
         elif executed.reset:
             self._status(f"plan {identity} dropped by a reset of the rope: planning again")
             self.awaiting = None
 
     def on_state(self, data: bytes) -> None:
-        rope = self._rope(data, f"state on {self.resolve_topic_name(interfaces.STATE.name)}")
-        if rope is None:
+        received = self._rope(data, f"state on {self.resolve_topic_name(interfaces.STATE.name)}")
+        if received is None:
             return
-        stamp = decode_pose_array(data).stamp
+        rope, stamp = received
         for note in self.history.add_state(rope, stamp):
             self.get_logger().warning(note)
         self._arrived(stamp)
