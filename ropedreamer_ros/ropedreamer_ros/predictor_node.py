@@ -81,6 +81,9 @@ PARAMS = [
 ]
 
 
+RECENT_WINDOWS = 8  # windows whose beliefs are kept for plans whose start overtook them
+
+
 class PredictorNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_predictor")
@@ -95,6 +98,7 @@ class PredictorNode(Node):
         self.n_points = self.forecaster.n_segments
         self.history = ObservationHistory(warmup)
         self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does
+        self._recent_beliefs: dict = {}  # window stamp -> belief, the newest RECENT_WINDOWS windows
         self.held_segment: int | None = None  # from rope/held_segment; None: not heard yet
         self._state_received_at: float | None = None  # time.monotonic() of the newest state
         self._plan_lengths: dict[str, int] = {}  # rows of the plans seen, by id (the newest 100)
@@ -104,6 +108,7 @@ class PredictorNode(Node):
         self.superseded = 0  # plans replaced before their forecast ran
         self.not_forecast: collections.Counter[str] = collections.Counter()  # other plans left without, by reason
         self._starts: dict[str, int] = {}  # times the sim started each plan (the newest 100 ids)
+        self._start_sources: dict = {}  # plan id -> stamp of the state its newest start began from
         self._arrivals: dict[str, int] = {}  # times each plan arrived here (the newest 100 ids)
         self._wake = threading.Condition()
         self._stopping = False
@@ -146,6 +151,7 @@ class PredictorNode(Node):
         if executed.plan is not None:
             if executed.step == 0:
                 _count(self._starts, executed.plan)
+                _keep_newest(self._start_sources, executed.plan, executed.source)
             if executed.step == 0 and executed.plan in self._waiting:
                 identity = executed.plan
                 for older in list(self._waiting):  # arrived before it: the sim replaced them unstarted
@@ -154,12 +160,11 @@ class PredictorNode(Node):
                     self._supersede(older, identity, "before it started")
                     del self._waiting[older]
                 plan, arrived = self._waiting.pop(identity)
-                if self.history.ready and self.history.window().stamp == executed.source:
-                    self._forecast(identity, plan, arrived)  # from the state its first row starts from
-                else:
-                    self._no_forecast(identity, "it started from a state not received here")
+                self._forecast_from(identity, plan, arrived, executed.source)
             self._running = (executed.plan, executed.step, time.monotonic())
         self._log_pairing(self.history.add_action(executed))
+        if self.history.ready:
+            self._current_belief()  # the action may have settled a waiting state: a new window
 
     def _sim_busy(self) -> bool:
         """Whether the sim is running a plan with rows left (as its newest executed action says)."""
@@ -200,8 +205,9 @@ class PredictorNode(Node):
         while len(self._plan_lengths) > 100:
             self._plan_lengths.pop(next(iter(self._plan_lengths)))
         arrivals = _count(self._arrivals, identity)
-        if self._starts.get(identity, 0) >= arrivals:  # this arrival's run began before it got here
-            self._no_forecast(identity, "the sim started it before it arrived here")
+        if self._starts.get(identity, 0) >= arrivals:
+            # its start overtook it (another topic; the executor may serve that one first)
+            self._forecast_from(identity, plan[: self.horizon], start, self._start_sources.get(identity))
             return
         if self._sim_busy():
             self._waiting.pop(identity, None)  # the same plan again: wait for its newest arrival
@@ -216,10 +222,22 @@ class PredictorNode(Node):
         self._waiting.clear()
         self._forecast(identity, plan[: self.horizon], start)
 
-    def _forecast(self, identity: str, plan: np.ndarray, start: float) -> None:
-        """Queue the forecast of ``plan (H, 3)`` from the newest state for the worker.
+    def _forecast_from(self, identity: str, plan: np.ndarray, start: float, source) -> None:
+        """Queue the forecast of a plan the sim started from the state stamped ``source``.
 
-        ``start``: when the plan arrived (``time.perf_counter()``), for the latency log.
+        From that state's window when it is one of the newest here, whatever the order in which
+        the plan, its first executed row and that state arrived; else the plan is counted.
+        """
+        if source in self._recent_beliefs:
+            self._forecast(identity, plan, start, (self._recent_beliefs[source], source))
+        else:
+            self._no_forecast(identity, "it started from a state not received here")
+
+    def _forecast(self, identity: str, plan: np.ndarray, start: float, at=None) -> None:
+        """Queue the forecast of ``plan (H, 3)`` for the worker.
+
+        From the newest state, or from ``at = (belief, stamp)``. ``start``: when the plan arrived
+        (``time.perf_counter()``), for the latency log.
         """
         age_s = time.monotonic() - self._state_received_at
         if age_s > self.stale_after_s:
@@ -227,7 +245,8 @@ class PredictorNode(Node):
                 f"the newest rope state is {age_s:.1f} s old (stale_after_s {self.stale_after_s:g}): "
                 "forecasting from it, but is the sim still running?"
             )
-        job = (identity, plan, start, self._current_belief(), self.history.window().stamp)
+        belief, stamp = at or (self._current_belief(), self.history.window().stamp)
+        job = (identity, plan, start, belief, stamp)
         with self._wake:
             if self._queued is not None:
                 self._supersede(self._queued[0], identity, "before its forecast ran")
@@ -279,9 +298,11 @@ class PredictorNode(Node):
 
     def _current_belief(self):
         """Return the belief of the current window, filtered once per change of the window."""
+        window = self.history.window()
         if self._belief is None or self._belief[0] != self.history.revision:
-            window = self.history.window()
             self._belief = (self.history.revision, self.forecaster.observe(window.states[None], window.actions[None]))
+        if self._recent_beliefs.get(window.stamp) is not self._belief[1]:  # a new window, or a new stamp
+            _keep_newest(self._recent_beliefs, window.stamp, self._belief[1], RECENT_WINDOWS)
         return self._belief[1]
 
     def close(self) -> None:
@@ -299,10 +320,16 @@ class PredictorNode(Node):
 
 def _count(counts: dict[str, int], identity: str, keep: int = 100) -> int:
     """Add one to ``counts[identity]`` (keeping the newest ``keep`` ids); the new count."""
-    counts[identity] = counts.pop(identity, 0) + 1
-    while len(counts) > keep:
-        counts.pop(next(iter(counts)))
-    return counts[identity]
+    return _keep_newest(counts, identity, counts.get(identity, 0) + 1, keep)
+
+
+def _keep_newest(values: dict, key, value, keep: int = 100):
+    """Set ``values[key] = value`` as the newest entry, dropping the oldest beyond ``keep``; ``value``."""
+    values.pop(key, None)
+    values[key] = value
+    while len(values) > keep:
+        values.pop(next(iter(values)))
+    return value
 
 
 def main() -> None:

@@ -319,7 +319,10 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
     assert [int(label.rsplit(" step ", 1)[1]) for label in labels] == [*range(steps_run), 0, 1, 2]
     time.sleep(1.0)
     assert recorder.stop() == 0 and sim.stop() == 0 and predictor.stop() == 0
-    result = score_bag(bag, tmp_path / "score")
+    try:
+        result = score_bag(bag, tmp_path / "score")
+    except ValueError as error:  # say what the nodes saw
+        raise AssertionError(f"{error}\n--- predictor:\n{predictor.log()}\n--- recorder:\n{recorder.log()}") from None
     assert result["forecasts"] == 2 and result["scored"] == 2 and result["scored_preempted"] == 1
     assert result["scored_unverified"] == 0 and result["not_scored_plan_did_not_run"] == 0
     assert result["scored_per_step"][:3] == [2, 2, 2] and result["scored_per_step"][3] == 1  # 50-step horizon
@@ -365,6 +368,43 @@ def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_
     assert order == sorted(order) and len(answered) < sent  # newest first, never an older one after
     assert len(answered) + superseded == sent  # every plan answered or counted
     assert "superseded by plan" in log and "Traceback" not in log
+
+
+def test_a_plan_whose_start_overtook_it_is_forecast_from_its_start_state(
+    start_node,
+    checkpoint,  # noqa: F811
+    ros_context,
+):
+    """The sim's first executed row and the plan come on two topics; under load the executor may
+    serve the row first. The plan is still forecast, from the state that row started from."""
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from ropedreamer_core.messages.codec import decode_plan_record, encode_executed_action
+
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    predictor.wait_for_log("ready for ropes")
+    probe = Probe(ros_context)
+    answered = []
+    probe.node.create_subscription(
+        Float64MultiArray, "/rope/forecast/plan", lambda b: answered.append(decode_plan_record(b)), 10, raw=True
+    )
+    probe.wait_for_subscribers("/rope/executed_action", 2)
+    _feed_until_ready(probe, predictor)  # the rope, stamped 0.0
+    start = deserialize_message(
+        encode_executed_action(np.array([3.0, 0.0, 0.02]), Stamp(0, 0), Stamp(7, 0), plan="late", step=0),
+        Float64MultiArray,
+    )
+    probe.fake_executed.publish(start)
+    time.sleep(0.5)  # the predictor has the start; its plan comes after
+    plan = Float64MultiArray(data=[3.0, 0.0, 0.02, 3.0, 0.02, 0.0])
+    plan.layout.dim = [MultiArrayDimension(label="plan late", size=2, stride=6)]
+    probe.plans.publish(plan)
+    probe.spin_until(lambda: answered, what="the late plan's forecast")
+    assert predictor.stop() == 0
+    identity, stamp, rows = answered[0]
+    assert identity == "late" and stamp == Stamp(0, 0) and rows.shape == (2, 3)
+    assert "no forecast" not in predictor.log()
 
 
 def test_a_late_subscriber_gets_the_latest_state_at_once(start_node, ros_context):
