@@ -79,6 +79,20 @@ def test_cem_warm_starts_from_the_previous_plan_and_keeps_to_its_time_budget():
     assert not planner._initial_mean(4).any()  # a new goal starts afresh
 
 
+class BrokenModel(RigidRope):
+    """A model whose forecasts are all NaN."""
+
+    def forecast(self, belief, plans, steps=None):
+        return super().forecast(belief, plans, steps) * math.nan
+
+
+def test_cem_refuses_to_plan_when_no_forecast_is_finite():
+    planner = CEMPlanner(BrokenModel(), PlannerConfig(samples=16, horizon=2, iterations=2))
+    points, actions = window(STRAIGHT)
+    with pytest.raises(ValueError, match="no finite rope for any of 32 candidate plans"):
+        planner.plan(points, actions, STRAIGHT + [0.0, 0.1, 0.0], held=3)
+
+
 @pytest.fixture(scope="module")
 def sim():
     return RopeSimulator()

@@ -306,7 +306,8 @@ class OneStepFastPath:
     def __init__(self, model: torch.nn.Module, bf16: bool):
         self.model = model.eval()
         self.bf16 = bf16
-        self.description = "PyTorch, bf16 autocast" if bf16 else "PyTorch fp32 (its eager rollout)"
+        fast = bf16 and fast_dtype(next(model.parameters()).device) == torch.bfloat16
+        self.description = "PyTorch, bf16 autocast" if fast else "PyTorch fp32 (its eager rollout)"
 
     @torch.no_grad()
     def rollout(self, start, actions: torch.Tensor, steps: list[int] | None = None) -> torch.Tensor:

@@ -148,6 +148,9 @@ class CEMPlanner:
             if time.perf_counter() - begin >= c.time_budget_s:
                 break
         score, headings, predicted, step = best
+        if headings is None:
+            tried = rounds * c.samples
+            raise ValueError(f"no plan: the model forecast no finite rope for any of {tried} candidate plans")
         self._previous = headings
         return Plan(
             actions=self._actions(headings[None], held)[0].numpy().astype(np.float64),

@@ -13,6 +13,7 @@ have done.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import logging
@@ -24,6 +25,7 @@ from typing import Callable
 
 import numpy as np
 import torch
+from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
@@ -46,6 +48,10 @@ log = logging.getLogger(__name__)
 BEST, LAST, METRICS, CURVES = "best.pt", "last.pt", "metrics.csv", "loss_curves.png"
 _STOPPING = ("epochs", "patience", "max_minutes")
 """Settings a resumed run may change (to train longer)."""
+CPU_BF16_ATTENTION = (SDPBackend.MATH,)
+"""Attention kernels of bf16 training steps on CPU (GA-Net): with PyTorch's own choice (its CPU
+flash attention) GA-Net S trained at 1.85 windows/s, with the math kernel at 4.23 (2.3x; fp32:
+no gain, 2.66 vs 2.50; ``tools/bench_train.py``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -200,7 +206,11 @@ def train_step(
 ) -> dict[str, float]:
     """One optimizer step of ``step`` (a :class:`LossModule`, DDP-wrapped when distributed) on
     model inputs ``states (n, window, D)``, ``actions (n, window - 1, 3)``; returns the loss parts."""
-    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.precision == "bf16"):
+    bf16 = config.precision == "bf16"
+    with (
+        sdpa_kernel(list(CPU_BF16_ATTENTION)) if bf16 and device.type == "cpu" else contextlib.nullcontext(),
+        torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16),
+    ):
         loss, parts = step(states, actions, error)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()

@@ -7,9 +7,9 @@ over a checkpoint's fast forecasts and publishes plans on ``rope/action``, label
 ``plan G<goal>-<k>``: only the first action (``publish:=first``, the default: the sim executes
 it and the planner replans from the rope that follows) or the whole plan (``publish:=whole``: the
 planner replans from the rope its last row produced). It plans from the state the sim reports
-as the result of its plan's last executed row. A plan of which nothing executes within
-``plan_timeout_s`` (the sim refused it, another plan replaced it, a reset dropped it) is
-reported, and the planner plans again from the newest rope.
+as the result of its plan's last executed row. A plan that stalls, with no row executed within
+``plan_timeout_s`` of its publication or of its previous row (the sim refused it, another plan
+replaced it, a reset dropped it), is reported, and the planner plans again from the newest rope.
 
 It stops, and says why on ``rope/plan/status`` (std_msgs/String) and in the log, when the rope's
 RMSE to the goal is at most ``goal_tolerance_m`` ("reached"), when no plan is expected to bring
@@ -54,7 +54,7 @@ PARAMS = (
     Param("goal_tolerance_m", 0.02, "RMSE to the goal that counts as reached [m]", low=0.0, runtime=True),
     Param("max_actions", 100, "actions per goal before giving up", low=1, high=1_000_000, runtime=True),
     Param("publish", "first", "what to publish per decision", choices=("first", "whole"), runtime=True),
-    Param("plan_timeout_s", 5.0, "replan when the sim has not executed a plan within this [s]", low=0.1, runtime=True),
+    Param("plan_timeout_s", 5.0, "replan when no row of the plan executed for this long [s]", low=0.1, runtime=True),
     Param("warmup", 5, "observed steps filtered into the model's state", low=1, high=1000),
     Param("link_tolerance", 0.1, "relative link-length error accepted in states and goals", low=0.0, high=1.0),
     Param("threads", 2, "inference threads", low=1, high=256),
@@ -91,8 +91,8 @@ class PlannerNode(Node):
         self.goals = 0  # goals received (plan ids G<goal>-<k>)
         self.used = 0  # actions of the current goal's plans the sim executed
         self.sent = 0  # plans published for the current goal (plan ids G<goal>-<sent>)
-        # what the next decision waits for: (plan id, its last row, when published, the stamp of the
-        # state that row produced once it executed); None: nothing
+        # what the next decision waits for: (plan id, its last row, when it was published or its
+        # newest row executed, the stamp of the state its last row produced once it executed); None: nothing
         self.awaiting: tuple[str, int, float, object] | None = None
         i = interfaces
         self.action_pub = self.create_publisher(Float64MultiArray, i.ACTION.name, qos_of(i.ACTION))
@@ -147,6 +147,7 @@ class PlannerNode(Node):
         identity, last_row, published, _ = self.awaiting
         if executed.plan == identity:
             self.used += 1
+            self.awaiting = (identity, last_row, time.monotonic(), None)  # the timeout counts from its newest row
             if executed.step == last_row:  # plan from the state this row produced (any, if it names none)
                 self.awaiting = None if executed.result is None else (identity, last_row, published, executed.result)
                 self._arrived(self.history.window().stamp if self.history.ready else None)
@@ -177,7 +178,7 @@ class PlannerNode(Node):
             identity, _, published, _ = self.awaiting
             if time.monotonic() - published < self.plan_timeout_s:
                 return
-            self._status(f"plan {identity}: nothing came of it within {self.plan_timeout_s:g} s: planning again")
+            self._status(f"plan {identity}: no row executed for {self.plan_timeout_s:g} s: planning again")
             self.awaiting = None
         window = self.history.window()
         error_mm = float(rmse_mm(window.states[-1], self.goal))
@@ -189,9 +190,12 @@ class PlannerNode(Node):
             )
         if self.publish == "whole":
             self.planner.reset()  # the warm start assumes one executed action since the last plan
-        plan = self.planner.plan(
-            window.states, window.actions, self.goal, self.held_segment, max_actions=self.max_actions - self.used
-        )
+        try:
+            plan = self.planner.plan(
+                window.states, window.actions, self.goal, self.held_segment, max_actions=self.max_actions - self.used
+            )
+        except ValueError as error:  # the model failed on this rope
+            return self._finish(f"goal {self.goals} stopped: {error}")
         if plan.stop:
             return self._finish(
                 f"goal {self.goals} stopped: no plan is expected to bring the rope closer (RMSE {error_mm:.1f} mm "

@@ -153,14 +153,9 @@ class PredictorNode(Node):
                 _count(self._starts, executed.plan)
                 _keep_newest(self._start_sources, executed.plan, executed.source)
             if executed.step == 0 and executed.plan in self._waiting:
-                identity = executed.plan
-                for older in list(self._waiting):  # arrived before it: the sim replaced them unstarted
-                    if older == identity:
-                        break
-                    self._supersede(older, identity, "before it started")
-                    del self._waiting[older]
-                plan, arrived = self._waiting.pop(identity)
-                self._forecast_from(identity, plan, arrived, executed.source)
+                self._replace_older_waiting(executed.plan)
+                plan, arrived = self._waiting.pop(executed.plan)
+                self._forecast_from(executed.plan, plan, arrived, executed.source)
             self._running = (executed.plan, executed.step, time.monotonic())
         self._log_pairing(self.history.add_action(executed))
         if self.history.ready:
@@ -198,15 +193,15 @@ class PredictorNode(Node):
         except ValueError as error:
             self.get_logger().warning(f"ignored a plan on {self.resolve_topic_name(interfaces.ACTION.name)}: {error}")
             return
+        arrivals = _count(self._arrivals, identity)  # before any refusal: the sim may run it all the same
         if not self.history.ready:
             self.get_logger().warning("got a plan before any rope state: no forecast")
             return
-        self._plan_lengths[identity] = len(plan)
-        while len(self._plan_lengths) > 100:
-            self._plan_lengths.pop(next(iter(self._plan_lengths)))
-        arrivals = _count(self._arrivals, identity)
+        _keep_newest(self._plan_lengths, identity, len(plan))
         if self._starts.get(identity, 0) >= arrivals:
             # its start overtook it (another topic; the executor may serve that one first)
+            self._waiting.pop(identity, None)
+            self._replace_older_waiting(identity)
             self._forecast_from(identity, plan[: self.horizon], start, self._start_sources.get(identity))
             return
         if self._sim_busy():
@@ -221,6 +216,14 @@ class PredictorNode(Node):
             self._supersede(older, identity, "before it started")
         self._waiting.clear()
         self._forecast(identity, plan[: self.horizon], start)
+
+    def _replace_older_waiting(self, identity: str) -> None:
+        """Count the plans waiting before ``identity`` (which the sim started) as replaced unstarted."""
+        for older in list(self._waiting):
+            if older == identity:
+                break
+            self._supersede(older, identity, "before it started")
+            del self._waiting[older]
 
     def _forecast_from(self, identity: str, plan: np.ndarray, start: float, source) -> None:
         """Queue the forecast of a plan the sim started from the state stamped ``source``.
@@ -311,6 +314,8 @@ class PredictorNode(Node):
             self._wake.notify()
         self._worker.join(timeout=5.0)
         self.not_forecast["still waiting for the sim to start it at shutdown"] += len(self._waiting)
+        if self._queued is not None:
+            self.not_forecast["queued for its forecast at shutdown"] += 1
         if self.superseded:
             self.get_logger().info(f"{self.superseded} plans were superseded before their forecast")
         for reason, count in self.not_forecast.items():

@@ -376,7 +376,8 @@ def test_a_plan_whose_start_overtook_it_is_forecast_from_its_start_state(
     ros_context,
 ):
     """The sim's first executed row and the plan come on two topics; under load the executor may
-    serve the row first. The plan is still forecast, from the state that row started from."""
+    serve the row first, and the state it produced. The plan is still forecast, from the state that
+    row started from, not from the newest."""
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -396,7 +397,8 @@ def test_a_plan_whose_start_overtook_it_is_forecast_from_its_start_state(
         Float64MultiArray,
     )
     probe.fake_executed.publish(start)
-    time.sleep(0.5)  # the predictor has the start; its plan comes after
+    probe.fake_states.publish(encode_pose_array(ROPE + [0.0, 0.02, 0.0], stamp=Stamp(7, 0)))  # what row 0 produced
+    time.sleep(0.5)  # the predictor has the start and the newer state; the plan comes after both
     plan = Float64MultiArray(data=[3.0, 0.0, 0.02, 3.0, 0.02, 0.0])
     plan.layout.dim = [MultiArrayDimension(label="plan late", size=2, stride=6)]
     probe.plans.publish(plan)

@@ -103,8 +103,8 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
     executed = " ".join(labels)
     assert "plan G2-0 step 1" in executed  # more than its first row ran
     rows = len(re.findall(r"plan G2-0 step \d+", executed))
-    later = [s for s in statuses if s.startswith("planning: plan G2-1")]
-    assert not later or rows >= 2  # the second plan came only after the first one's rows had run
+    if any(s.startswith("planning: plan G2-1") for s in statuses):  # it came only after all of G2-0's rows ran
+        assert f"executed plan G2-0 of {rows} actions" in sim.log() and "plan G2-0 preempted" not in sim.log()
     assert planner.stop() == 0 and sim.stop() == 0
     assert "Traceback" not in planner.log()
     probe.node.destroy_node()  # its latched goal must not reach the next test's planner
@@ -131,7 +131,7 @@ def test_a_plan_nothing_comes_of_is_reported_and_planned_again(start_node, ros_c
         probe.fake_states.publish(encode_pose_array(start))
         probe.spin_until(lambda: True)
         time.sleep(0.2)
-    assert "plan G1-0: nothing came of it within 0.5 s: planning again" in planner.log()
+    assert "plan G1-0: no row executed for 0.5 s: planning again" in planner.log()
     assert "planning: plan G1-1" in planner.log()  # a new id, not the lost one again
     assert planner.stop() == 0
     probe.node.destroy_node()
