@@ -38,6 +38,14 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _size_and_checkpoint(text: str) -> tuple[int, str]:
+    """``N=PATH`` -> ``(N, PATH)``."""
+    size, sep, path = text.partition("=")
+    if not sep or not path:
+        raise argparse.ArgumentTypeError(f"expected N=CHECKPOINT, got {text!r}")
+    return _positive_int(size), path
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -318,6 +326,7 @@ def _cmd_learning_curve(args: argparse.Namespace) -> None:
         epochs=args.epochs,
         rollouts=args.rollouts,
         extrapolate_to=args.extrapolate_to,
+        reuse=dict(args.reuse),
     )
     print(curve_table(record), end="")
     print(f"curve.json, curve.md and learning_curve.png in {args.out}")
@@ -618,6 +627,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_int,
         default=8000,
         help="extrapolate the fit to this many trajectories (default 8000, the paper's)",
+    )
+    p.add_argument(
+        "--reuse",
+        type=_size_and_checkpoint,
+        nargs="+",
+        default=[],
+        metavar="N=CKPT",
+        help="a finished run of the same recipe and data standing for size N (e.g. 480=models/rssm_res_s_ds600.pt)",
     )
     p.set_defaults(func=_cmd_learning_curve)
 

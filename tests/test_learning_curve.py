@@ -40,3 +40,17 @@ def test_learning_curve_trains_each_size_on_its_prefix_and_fits(curve_dataset_di
     assert (tmp_path / "learning_curve.png").stat().st_size > 0 and "fit a·N^b" in (tmp_path / "curve.md").read_text()
     with pytest.raises(ValueError, match="at least two increasing"):
         run_learning_curve(curve_dataset_dir, tmp_path / "bad", (3, 1))
+
+
+def test_a_finished_run_of_the_same_recipe_stands_for_its_size_and_another_is_refused(curve_dataset_dir, tmp_path):
+    recipe = dict(model="rssm-res-tiny", extrapolate_to=100, settings=dict(window=12, batch_size=2, pred_horizon=4))
+    first = run_learning_curve(curve_dataset_dir, tmp_path / "a", (1, 3), epochs=1, **recipe)
+    run_3 = str(tmp_path / "a" / "runs" / "n3" / "best.pt")
+    again = run_learning_curve(curve_dataset_dir, tmp_path / "b", (1, 3), epochs=1, reuse={3: run_3}, **recipe)
+    assert not (tmp_path / "b" / "runs" / "n3").exists()  # not trained again
+    assert again["reused"] == {"3": run_3} and again["curves"] == first["curves"]
+    with pytest.raises(ValueError, match="train_trajectories 3 instead of 1"):
+        run_learning_curve(curve_dataset_dir, tmp_path / "c", (1, 3), epochs=1, reuse={1: run_3}, **recipe)
+    with pytest.raises(ValueError, match="epochs 1 instead of 2"):
+        run_learning_curve(curve_dataset_dir, tmp_path / "d", (1, 3), epochs=2, reuse={3: run_3}, **recipe)
+    assert not (tmp_path / "d" / "runs").exists()  # refused before any training

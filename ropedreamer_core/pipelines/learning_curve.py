@@ -5,18 +5,23 @@ For each size N the model is trained on the first N trajectories of the dataset'
 checkpoint is evaluated on the same test rollouts (``OUT/report``), and a power law
 ``RMSE(N) = a * N^b`` is fitted per forecast step in log-log space and extrapolated (by default to
 the paper's 8,000 training trajectories). Writes ``curve.json``, ``curve.md`` and
-``learning_curve.png``.
+``learning_curve.png``. A finished run of the same recipe on the same data may stand for a size
+(``reuse``, e.g. the shipped checkpoint for the whole training split) instead of training it again.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
 
 import numpy as np
 
+from ropedreamer_core.data.dataset import load_dataset
+from ropedreamer_core.data.manifest import manifest_hash
 from ropedreamer_core.evaluation.report import evaluate
+from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.progress import progress_bar
 from ropedreamer_core.training.trainer import BEST, PRESETS, TrainConfig, train
 
@@ -41,16 +46,27 @@ def run_learning_curve(
     rollouts: int = 500,
     extrapolate_to: int = 8000,
     settings: dict | None = None,
+    reuse: dict[int, str] | None = None,
 ) -> dict:
     """Train, evaluate and fit; returns the ``curve.json`` record. ``settings`` override further
-    :class:`TrainConfig` fields of the recipe (window, batch size, ...)."""
+    :class:`TrainConfig` fields of the recipe (window, batch size, ...); ``reuse`` maps sizes to
+    checkpoints that stand for them (checked by :func:`check_reused`)."""
     if len(sizes) < 2 or sorted(set(sizes)) != list(sizes):
         raise ValueError(f"sizes must be at least two increasing trajectory counts, got {list(sizes)}")
+    reuse = reuse or {}
+    if set(reuse) - set(sizes):
+        raise ValueError(f"reused sizes {sorted(set(reuse) - set(sizes))} are not among the sizes {list(sizes)}")
     out = Path(out_dir)
+    recipe = {**PRESETS[preset], **(settings or {})}
+    settled = dict(model=model, epochs=epochs, max_minutes=minutes)
+    configs = {n: TrainConfig(**recipe, **settled, train_trajectories=n) for n in sizes}
+    for n, path in reuse.items():  # before any training
+        check_reused(path, data_dir, configs[n])
     checkpoints = []
-    for n in sizes:
-        recipe = {**PRESETS[preset], **(settings or {})}
-        config = TrainConfig(**recipe, model=model, train_trajectories=n, epochs=epochs, max_minutes=minutes)
+    for n, config in configs.items():
+        if n in reuse:
+            checkpoints.append(str(reuse[n]))
+            continue
         bar = progress_bar(f"train on {n}", "batch")
         train(data_dir, out / "runs" / f"n{n}", config, progress=bar)
         bar.close()
@@ -73,6 +89,7 @@ def run_learning_curve(
         "preset": preset,
         "minutes_per_size": minutes,
         "sizes": list(sizes),
+        "reused": {str(n): str(path) for n, path in reuse.items()},
         "rollouts": report["rollouts"],
         "curves": curves,
         "fits": fits,
@@ -91,6 +108,24 @@ def run_learning_curve(
     (out / "curve.json").write_text(json.dumps(record, indent=1) + "\n")
     (out / "curve.md").write_text(curve_table(record))
     return record
+
+
+def check_reused(path: str | os.PathLike, data_dir: str | os.PathLike, config: TrainConfig) -> None:
+    """Refuse a checkpoint that is not a run of ``config`` on ``data_dir``: another model, other
+    data (manifest hash), another number of training trajectories, or another recipe."""
+    checkpoint = load_checkpoint(path)
+    dataset = load_dataset(data_dir)
+    if checkpoint.data.get("manifest_hash") != manifest_hash(dataset.manifest):
+        raise ValueError(f"{path} was trained on other data than {data_dir} (manifest hash differs)")
+    trained = dict(checkpoint.training["config"])
+    n_train = int(dataset.split("train").size)
+    if trained.get("train_trajectories", 0) in (0, n_train) and config.train_trajectories == n_train:
+        trained["train_trajectories"] = n_train  # 0: the whole training split
+    wanted = dataclasses.asdict(config)
+    differing = sorted(k for k in wanted if trained.get(k) != wanted[k])
+    if differing:
+        details = ", ".join(f"{k} {trained.get(k)!r} instead of {wanted[k]!r}" for k in differing)
+        raise ValueError(f"{path} is not a run of this curve's recipe: {details}")
 
 
 def curve_table(record: dict) -> str:
