@@ -305,14 +305,13 @@ class OneStepFastPath:
 
     def __init__(self, model: torch.nn.Module, bf16: bool):
         self.model = model.eval()
-        self.bf16 = bf16
-        fast = bf16 and fast_dtype(next(model.parameters()).device) == torch.bfloat16
-        self.description = "PyTorch, bf16 autocast" if fast else "PyTorch fp32 (its eager rollout)"
+        self.dtype = fast_dtype(next(model.parameters()).device) if bf16 else torch.float32
+        bf16_fast = self.dtype == torch.bfloat16
+        self.description = "PyTorch, bf16 autocast" if bf16_fast else "PyTorch fp32 (its eager rollout)"
 
     @torch.no_grad()
     def rollout(self, start, actions: torch.Tensor, steps: list[int] | None = None) -> torch.Tensor:
-        dtype = fast_dtype(actions.device) if self.bf16 else torch.float32
-        with torch.autocast(actions.device.type, dtype=dtype, enabled=dtype != torch.float32):
+        with torch.autocast(actions.device.type, dtype=self.dtype, enabled=self.dtype != torch.float32):
             return _select(self.model.rollout(start, actions).float(), steps)
 
 

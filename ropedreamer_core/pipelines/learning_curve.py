@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ropedreamer_core.data.dataset import load_dataset
-from ropedreamer_core.data.manifest import manifest_hash
+from ropedreamer_core.data.manifest import manifest_hash, read_manifest
 from ropedreamer_core.evaluation.report import evaluate
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.progress import progress_bar
@@ -114,11 +113,11 @@ def check_reused(path: str | os.PathLike, data_dir: str | os.PathLike, config: T
     """Refuse a checkpoint that is not a run of ``config`` on ``data_dir``: another model, other
     data (manifest hash), another number of training trajectories, or another recipe."""
     checkpoint = load_checkpoint(path)
-    dataset = load_dataset(data_dir)
-    if checkpoint.data.get("manifest_hash") != manifest_hash(dataset.manifest):
+    manifest = read_manifest(data_dir)  # the hash and the split, without loading the shards
+    if checkpoint.data.get("manifest_hash") != manifest_hash(manifest):
         raise ValueError(f"{path} was trained on other data than {data_dir} (manifest hash differs)")
     trained = dict(checkpoint.training["config"])
-    n_train = int(dataset.split("train").size)
+    n_train = len(manifest["split"]["train"])
     if trained.get("train_trajectories", 0) in (0, n_train) and config.train_trajectories == n_train:
         trained["train_trajectories"] = n_train  # 0: the whole training split
     wanted = dataclasses.asdict(config)

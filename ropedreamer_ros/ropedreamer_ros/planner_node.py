@@ -147,10 +147,11 @@ class PlannerNode(Node):
         identity, last_row, published, _ = self.awaiting
         if executed.plan == identity:
             self.used += 1
-            self.awaiting = (identity, last_row, time.monotonic(), None)  # the timeout counts from its newest row
             if executed.step == last_row:  # plan from the state this row produced (any, if it names none)
                 self.awaiting = None if executed.result is None else (identity, last_row, published, executed.result)
                 self._arrived(self.history.window().stamp if self.history.ready else None)
+            else:  # the timeout counts from its newest row
+                self.awaiting = (identity, last_row, time.monotonic(), None)
         elif executed.reset:
             self._status(f"plan {identity} dropped by a reset of the rope: planning again")
             self.awaiting = None
