@@ -252,6 +252,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         progress=progress_bar("evaluate", "model"),
         physics=args.physics,
         workers=args.workers,
+        physics_progress=progress_bar("physics", "rollout"),
     )
     if report["rollouts"] < args.rollouts:
         print(
@@ -634,7 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=[],
         metavar="N=CKPT",
-        help="a finished run of the same recipe and data standing for size N (e.g. 480=models/rssm_res_s_ds600.pt)",
+        help="a finished run of the same recipe and data standing for size N (e.g. 480=runs/res_s_ds600/best.pt)",
     )
     p.set_defaults(func=_cmd_learning_curve)
 

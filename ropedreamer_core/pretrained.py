@@ -15,7 +15,7 @@ import os
 import sys
 from pathlib import Path
 
-SHIPPED_CHECKPOINT = "rssm_res_s_ds600.pt"
+SHIPPED_CHECKPOINT = "rssm_res_s_ds2000.pt"
 """File name of the shipped checkpoint."""
 
 MODELS_ENV = "ROPEDREAMER_MODELS"

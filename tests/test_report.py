@@ -10,13 +10,14 @@ import torch
 from ropedreamer_core.cli import main
 from ropedreamer_core.data.dataset import load_dataset
 from ropedreamer_core.evaluation.metrics import rmse_mm, topology_matches
-from ropedreamer_core.evaluation.physics import scene_of
+from ropedreamer_core.evaluation.physics import physics_forecasts, scene_of
 from ropedreamer_core.evaluation.report import NO_CHANGE, PHYSICS, evaluate
 from ropedreamer_core.models.checkpoint import load_checkpoint, save_checkpoint
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
 from ropedreamer_core.models.rssm import RSSM
+from ropedreamer_core.sim import MotionConfig, RopeSceneConfig, RopeSimulator
 from ropedreamer_core.training.trainer import Split
 
 
@@ -99,7 +100,15 @@ def test_the_physics_reference_resimulates_each_rollout_from_its_last_observed_s
     """The project's own simulator from the recorded state: far closer than holding the state at
     step 1 (the scene is only chaotic over many actions), and refused for data it did not make."""
     write_checkpoint(tmp_path / "m.pt", long_dataset_dir)
-    report = evaluate(long_dataset_dir, [str(tmp_path / "m.pt")], tmp_path / "report", physics=True)
+    counted = []
+    report = evaluate(
+        long_dataset_dir,
+        [str(tmp_path / "m.pt")],
+        tmp_path / "report",
+        physics=True,
+        physics_progress=lambda done, total: counted.append((done, total)),
+    )
+    assert counted == [(1, 1)]
     physics, still = report["reference"][PHYSICS], report["reference"][NO_CHANGE]
     assert physics["rollouts"] == 1 and physics["unstable"] == 0 and physics["seconds_per_forecast"] > 0
     assert physics["rmse_mm_mean"][0] < 0.25 * still["rmse_mm_mean"][0]
@@ -107,3 +116,21 @@ def test_the_physics_reference_resimulates_each_rollout_from_its_last_observed_s
     manifest = json.loads((long_dataset_dir / "manifest.json").read_text())
     del manifest["spec"]["scene"]
     assert scene_of(manifest) is None
+
+
+def test_physics_forecasts_in_worker_processes_equal_the_serial_ones_and_count_each_rollout():
+    """Two worker processes give the serial states, in order; progress counts every rollout."""
+    scene, motion = RopeSceneConfig(n_segments=10), MotionConfig()
+    sim = RopeSimulator(scene, motion)
+    sim.grasp(4)
+    start = sim.points()
+    plans = np.array([[[4, 0.05, 0.0], [4, 0.0, 0.05]], [[4, -0.05, 0.0], [4, 0.0, -0.05]]])
+    starts = np.stack([start, start])
+    serial, _, _ = physics_forecasts(scene, motion, starts, plans)
+    counted = []
+    pooled, seconds, unstable = physics_forecasts(
+        scene, motion, starts, plans, workers=2, progress=lambda done, total: counted.append((done, total))
+    )
+    assert counted == [(1, 2), (2, 2)] and unstable == 0 and seconds > 0
+    np.testing.assert_array_equal(pooled, serial)
+    assert serial.shape == (2, 2, 10, 3) and np.linalg.norm(serial[0, 0, 4] - serial[1, 0, 4]) > 0.05

@@ -9,8 +9,10 @@ velocities and capsule twist are not in a recorded state.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -46,16 +48,23 @@ def physics_forecasts(
     starts: np.ndarray,
     plans: np.ndarray,
     workers: int = 1,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[np.ndarray, float, int]:
     """Re-simulate ``plans (R, H, 3)`` from ``starts (R, L, 3)`` [m]: the states ``(R, H, L, 3)``
     (NaN for a rollout whose physics went unstable), the median seconds per rollout, and how
-    many went unstable."""
+    many went unstable. ``progress(done, R)`` is called after every rollout."""
     tasks = [(scene, motion, s, p) for s, p in zip(starts, plans)]
-    if workers > 1:
-        with multiprocessing.get_context("spawn").Pool(workers) as pool:
-            results = pool.map(_resimulate, tasks)
-    else:
-        results = list(map(_resimulate, tasks))
+    results = []
+    with contextlib.ExitStack() as stack:
+        if workers > 1:
+            pool = stack.enter_context(multiprocessing.get_context("spawn").Pool(workers))
+            done = pool.imap(_resimulate, tasks)  # in order, one rollout per task
+        else:
+            done = map(_resimulate, tasks)
+        for result in done:
+            results.append(result)
+            if progress:
+                progress(len(results), len(tasks))
     states = np.stack([r[0] for r in results])
     unstable = int(np.isnan(states).any(axis=(1, 2, 3)).sum())
     return states, float(np.median([r[1] for r in results])), unstable
