@@ -13,7 +13,8 @@ then from this process:
   ``--rates`` for 2 s (reliable QoS), then counts per rate how many reached the bag;
 - load: starts the installed ``sim`` as well and publishes ``--load-hz`` plans per second of
   ``--load-actions`` actions for ``--load-seconds``, each named ``plan L<k>``; a plan is answered
-  when its forecast's plan record arrives (latency p50/p90/p99 from publishing it), or counted
+  when its forecast's plan record arrives (latency p50/p90/p99 from publishing it, split at the
+  sim's first executed row of the plan: waiting for the sim, then the predictor), or counted
   by the predictor as superseded (a newer plan replaced it first) or as left without a forecast
   (with its reason, e.g. still waiting for the sim at the end); ``unaccounted`` are plans neither
   answered nor counted, i.e. lost without a word.
@@ -77,6 +78,7 @@ def main() -> None:
     from visualization_msgs.msg import MarkerArray
 
     from ropedreamer_core.messages.codec import (
+        decode_executed_action,
         decode_forecast,
         decode_plan_record,
         encode_action_plan,
@@ -98,6 +100,7 @@ def main() -> None:
     node = rclpy.create_node("ropedreamer_bench")
     load_sent: dict[str, float] = {}
     load_answered: dict[str, float] = {}
+    load_started: dict[str, float] = {}  # when the sim's first executed row of each plan arrived
     try:
         _wait_for(work / "predictor.log", "ready for ropes", predictor)
         received: list[float] = []
@@ -115,6 +118,13 @@ def main() -> None:
                 load_answered[identity] = time.perf_counter()
 
         node.create_subscription(Float64MultiArray, interfaces.FORECAST_PLAN.name, on_plan_record, 100, raw=True)
+
+        def on_executed(data: bytes) -> None:
+            executed = decode_executed_action(data)[1]
+            if executed.step == 0 and executed.plan in load_sent:
+                load_started.setdefault(executed.plan, time.perf_counter())
+
+        node.create_subscription(Float64MultiArray, interfaces.EXECUTED_ACTION.name, on_executed, 100, raw=True)
         state_pub = node.create_publisher(
             PoseArray, interfaces.STATE.name, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         )
@@ -216,6 +226,14 @@ def main() -> None:
         + f"{len(load_sent) - len(load_answered) - superseded - sum(unanswered.values())} unaccounted; answered "
         + (_percentiles(latencies) if latencies else "none")
     )
+    split = [k for k in load_answered if k in load_started]
+    if split:
+        print(
+            "  of which waiting for the sim to start the plan: "
+            + _percentiles([1e3 * (load_started[k] - load_sent[k]) for k in split])
+            + "; from its start to the answer (the predictor): "
+            + _percentiles([1e3 * (load_answered[k] - load_started[k]) for k in split])
+        )
     from rosbags.highlevel import AnyReader
 
     with AnyReader([work / "bag"]) as reader:

@@ -21,11 +21,14 @@ superseded). A plan whose first row the sim executed before the plan reached the
 that started from a state the predictor never received, and the plans still waiting at shutdown
 get no forecast either; each is logged, and the totals by reason at shutdown.
 
-Load: forecasts run on a worker thread, newest plan first. A plan that arrives while a forecast
-is running waits; a newer one replaces it, as it replaces a plan waiting for a busy sim; every
-plan replaced so is counted and logged (``superseded``, at most one warning per second; the total
-at shutdown), never dropped in silence: when plans arrive faster than forecasts, the latency
-stays about two forecasts, not a growing queue.
+Load: the message callbacks only decode and pair messages; the model runs on a worker thread.
+It forecasts plans newest first and, when no plan waits, filters the newest observed window
+into its belief ahead of the next plan (windows that a newer one replaced before the worker got
+to them are never filtered; the count at shutdown). A plan that arrives while a forecast is
+running waits; a newer one replaces it, as it replaces a plan waiting for a busy sim; every plan
+replaced so is counted and logged (``superseded``, at most one warning per second; the total at
+shutdown), never dropped in silence: when plans arrive faster than forecasts, the latency stays
+about two forecasts, not a growing queue.
 
 A plan that moves another segment than the held one is refused with a warning (the models were
 trained on held-segment actions only). When the newest state is older than ``stale_after_s`` a
@@ -81,7 +84,7 @@ PARAMS = [
 ]
 
 
-RECENT_WINDOWS = 8  # windows whose beliefs are kept for plans whose start overtook them
+RECENT_WINDOWS = 8  # windows kept (and their beliefs) for plans whose start overtook them
 
 
 class PredictorNode(Node):
@@ -97,8 +100,11 @@ class PredictorNode(Node):
         self.get_logger().info(f"forecasts through {self.forecaster.description}")
         self.n_points = self.forecaster.n_segments
         self.history = ObservationHistory(warmup)
-        self._belief = None  # (history revision, belief): filtered when a state arrives, not when a plan does
-        self._recent_beliefs: dict = {}  # window stamp -> belief, the newest RECENT_WINDOWS windows
+        self._windows: dict = {}  # window stamp -> (history revision, window), the newest RECENT_WINDOWS
+        self._newest_window = None  # (history revision, window) of the newest window
+        self._beliefs: dict[int, object] = {}  # history revision -> belief (the worker's only)
+        self.windows_seen = 0  # windows the history produced (the executor thread's count)
+        self.windows_filtered = 0  # windows the worker filtered into a belief
         self.held_segment: int | None = None  # from rope/held_segment; None: not heard yet
         self._state_received_at: float | None = None  # time.monotonic() of the newest state
         self._plan_lengths: dict[str, int] = {}  # rows of the plans seen, by id (the newest 100)
@@ -139,7 +145,7 @@ class PredictorNode(Node):
         if not self.history.ready:
             self.get_logger().info("first rope state received: forecasting plans from now on")
         self._log_pairing(self.history.add_state(positions, state.stamp))
-        self._current_belief()
+        self._note_window()
 
     def on_executed(self, data: bytes) -> None:
         try:
@@ -158,8 +164,7 @@ class PredictorNode(Node):
                 self._forecast_from(executed.plan, plan, arrived, executed.source)
             self._running = (executed.plan, executed.step, time.monotonic())
         self._log_pairing(self.history.add_action(executed))
-        if self.history.ready:
-            self._current_belief()  # the action may have settled a waiting state: a new window
+        self._note_window()  # the action may have settled a waiting state: a new window
 
     def _sim_busy(self) -> bool:
         """Whether the sim is running a plan with rows left (as its newest executed action says)."""
@@ -231,16 +236,17 @@ class PredictorNode(Node):
         From that state's window when it is one of the newest here, whatever the order in which
         the plan, its first executed row and that state arrived; else the plan is counted.
         """
-        if source in self._recent_beliefs:
-            self._forecast(identity, plan, start, (self._recent_beliefs[source], source))
+        if source in self._windows:
+            self._forecast(identity, plan, start, source)
         else:
             self._no_forecast(identity, "it started from a state not received here")
 
     def _forecast(self, identity: str, plan: np.ndarray, start: float, at=None) -> None:
         """Queue the forecast of ``plan (H, 3)`` for the worker.
 
-        From the newest state, or from ``at = (belief, stamp)``. ``start``: when the plan arrived
-        (``time.perf_counter()``), for the latency log.
+        From the newest window, or from the window ending at the state stamped ``at`` (one of
+        the newest here). ``start``: when the plan arrived (``time.perf_counter()``), for the
+        latency log.
         """
         age_s = time.monotonic() - self._state_received_at
         if age_s > self.stale_after_s:
@@ -248,8 +254,8 @@ class PredictorNode(Node):
                 f"the newest rope state is {age_s:.1f} s old (stale_after_s {self.stale_after_s:g}): "
                 "forecasting from it, but is the sim still running?"
             )
-        belief, stamp = at or (self._current_belief(), self.history.window().stamp)
-        job = (identity, plan, start, belief, stamp)
+        revision, window = self._newest_window if at is None else self._windows[at]
+        job = (identity, plan, start, revision, window)
         with self._wake:
             if self._queued is not None:
                 self._supersede(self._queued[0], identity, "before its forecast ran")
@@ -270,23 +276,59 @@ class PredictorNode(Node):
             throttle_duration_sec=1.0,
         )
 
+    def _note_window(self) -> None:
+        """Keep the history's current window (when it changed) for the worker to filter."""
+        if not self.history.ready:
+            return
+        window, revision = self.history.window(), self.history.revision
+        with self._wake:
+            newest = self._newest_window
+            if newest is not None and newest[0] == revision and newest[1].stamp == window.stamp:
+                return
+            if newest is None or newest[0] != revision:  # new states or actions, not a new stamp only
+                self.windows_seen += 1
+                self._wake.notify()
+            self._newest_window = (revision, window)
+            _keep_newest(self._windows, window.stamp, self._newest_window, RECENT_WINDOWS)
+
     def _forecast_worker(self) -> None:
+        """Forecast the queued plan; with none queued, filter the newest window ahead of time."""
         while True:
             with self._wake:
-                while self._queued is None and not self._stopping:
+                while not self._stopping and self._queued is None and not self._newest_unfiltered():
                     self._wake.wait()
                 if self._stopping:
                     return
                 job, self._queued = self._queued, None
+                newest = self._newest_window
             try:
-                self._publish_forecast(*job)
+                if job is None:
+                    self._belief_of(*newest)
+                else:
+                    self._publish_forecast(*job)
             except Exception as error:
                 if self._stopping:
                     return  # shutting down: the context may have gone first
-                self.get_logger().error(f"forecast of plan {job[0]} failed: {type(error).__name__}: {error}")
+                what = "filtering the newest window" if job is None else f"forecast of plan {job[0]}"
+                self.get_logger().error(f"{what} failed: {type(error).__name__}: {error}")
+                if job is None:  # not again: the next plan tries it once more and reports it
+                    _keep_newest(self._beliefs, newest[0], None, RECENT_WINDOWS)
 
-    def _publish_forecast(self, identity: str, plan: np.ndarray, start: float, belief, stamp) -> None:
-        """Roll ``plan (H, 3)`` out from ``belief`` (the window ending at ``stamp``) and publish."""
+    def _newest_unfiltered(self) -> bool:
+        return self._newest_window is not None and self._newest_window[0] not in self._beliefs
+
+    def _belief_of(self, revision: int, window):
+        """Return the belief of ``window`` (history ``revision``), filtered once, on the worker thread."""
+        belief = self._beliefs.get(revision)
+        if belief is None:
+            belief = self.forecaster.observe(window.states[None], window.actions[None])
+            _keep_newest(self._beliefs, revision, belief, RECENT_WINDOWS)
+            self.windows_filtered += 1
+        return belief
+
+    def _publish_forecast(self, identity: str, plan: np.ndarray, start: float, revision: int, window) -> None:
+        """Roll ``plan (H, 3)`` out from ``window`` (history ``revision``) and publish."""
+        belief, stamp = self._belief_of(revision, window), window.stamp
         points, frames = self.forecaster.forecast_poses(belief, plan[None])
         points = points[0].numpy().astype(np.float64)
         orientations = frames[0].numpy()[..., [1, 2, 3, 0]].astype(np.float64)  # -> ROS (x, y, z, w)
@@ -299,15 +341,6 @@ class PredictorNode(Node):
             f"forecast of plan {identity} ({len(plan)} steps) published {latency_ms:.1f} ms after the plan arrived"
         )
 
-    def _current_belief(self):
-        """Return the belief of the current window, filtered once per change of the window."""
-        window = self.history.window()
-        if self._belief is None or self._belief[0] != self.history.revision:
-            self._belief = (self.history.revision, self.forecaster.observe(window.states[None], window.actions[None]))
-        if self._recent_beliefs.get(window.stamp) is not self._belief[1]:  # a new window, or a new stamp
-            _keep_newest(self._recent_beliefs, window.stamp, self._belief[1], RECENT_WINDOWS)
-        return self._belief[1]
-
     def close(self) -> None:
         with self._wake:
             self._stopping = True
@@ -318,6 +351,10 @@ class PredictorNode(Node):
             self.not_forecast["queued for its forecast at shutdown"] += 1
         if self.superseded:
             self.get_logger().info(f"{self.superseded} plans were superseded before their forecast")
+        self.get_logger().info(
+            f"filtered {self.windows_filtered} of {self.windows_seen} observed windows "
+            "(the others were replaced by a newer one before the model was free)"
+        )
         for reason, count in self.not_forecast.items():
             if count:
                 self.get_logger().info(f"{count} plans got no forecast: {reason}")

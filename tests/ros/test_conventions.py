@@ -34,6 +34,22 @@ def _feed_until_ready(probe, predictor) -> None:
         time.sleep(0.2)
 
 
+def _predictor_and_its_plan_records(start_node, checkpoint, ros_context):  # noqa: F811
+    """A started predictor, the probe, and the list the forecasts' plan records arrive in (decoded)."""
+    from std_msgs.msg import Float64MultiArray
+
+    from ropedreamer_core.messages.codec import decode_plan_record
+
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    predictor.wait_for_log("ready for ropes")
+    probe = Probe(ros_context)
+    answered: list = []
+    probe.node.create_subscription(
+        Float64MultiArray, "/rope/forecast/plan", lambda b: answered.append(decode_plan_record(b)), 10, raw=True
+    )
+    return predictor, probe, answered
+
+
 def _executed_labels(probe) -> list[str]:
     """The layout labels of every executed action the probe will receive, in order."""
     labels: list[str] = []
@@ -381,15 +397,9 @@ def test_a_plan_whose_start_overtook_it_is_forecast_from_its_start_state(
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from ropedreamer_core.messages.codec import decode_plan_record, encode_executed_action
+    from ropedreamer_core.messages.codec import encode_executed_action
 
-    predictor = start_node("predictor", checkpoint=str(checkpoint))
-    predictor.wait_for_log("ready for ropes")
-    probe = Probe(ros_context)
-    answered = []
-    probe.node.create_subscription(
-        Float64MultiArray, "/rope/forecast/plan", lambda b: answered.append(decode_plan_record(b)), 10, raw=True
-    )
+    predictor, probe, answered = _predictor_and_its_plan_records(start_node, checkpoint, ros_context)
     probe.wait_for_subscribers("/rope/executed_action", 2)
     _feed_until_ready(probe, predictor)  # the rope, stamped 0.0
     start = deserialize_message(
@@ -407,6 +417,45 @@ def test_a_plan_whose_start_overtook_it_is_forecast_from_its_start_state(
     identity, stamp, rows = answered[0]
     assert identity == "late" and stamp == Stamp(0, 0) and rows.shape == (2, 3)
     assert "no forecast" not in predictor.log()
+
+
+def test_windows_arriving_faster_than_the_model_are_skipped_and_a_plan_gets_the_newest(
+    start_node,
+    checkpoint,  # noqa: F811
+    ros_context,
+):
+    """The callbacks only pair messages; the worker filters the newest window when it is free, so
+    a burst of observed steps costs a few filterings, not one per step, and the plan after it is
+    forecast from the newest state."""
+    from geometry_msgs.msg import PoseArray
+    from std_msgs.msg import Float64MultiArray
+
+    from ropedreamer_core.messages.codec import encode_executed_action
+
+    predictor, probe, answered = _predictor_and_its_plan_records(start_node, checkpoint, ros_context)
+    states = probe.node.create_publisher(PoseArray, "/rope/state", 400)  # a burst: keep all of it
+    executed = probe.node.create_publisher(Float64MultiArray, "/rope/executed_action", 400)
+    probe.wait_for_subscribers("/rope/executed_action", 1)
+    probe.wait_for_subscribers("/rope/state", 1)
+    _feed_until_ready(probe, predictor)  # the rope, stamped 0.0: the first window
+    time.sleep(0.5)
+    steps = 100
+    for k in range(1, steps + 1):  # every 0.5 ms: far faster than one filtering (3-20 ms here)
+        action = encode_executed_action(np.array([3.0, 0.0, 0.001]), Stamp(k - 1, 0), Stamp(k, 0))
+        executed.publish(action)
+        states.publish(encode_pose_array(ROPE + [0.0, 0.001 * k, 0.0], stamp=Stamp(k, 0)))
+        time.sleep(0.0005)
+    time.sleep(1.0)
+    probe.publish_plan([3.0, 0.0, 0.02])
+    probe.spin_until(lambda: answered, what="the plan's forecast")
+    assert predictor.stop() == 0
+    log = predictor.log()
+    assert answered[0][1] == Stamp(steps, 0)  # from the newest state
+    found = re.search(r"filtered (\d+) of (\d+) observed windows", log)
+    assert found, log
+    filtered, seen = int(found.group(1)), int(found.group(2))
+    assert seen == steps + 1 and 1 <= filtered < seen // 2, log
+    assert "dropped" not in log and "Traceback" not in log
 
 
 def test_a_late_subscriber_gets_the_latest_state_at_once(start_node, ros_context):
