@@ -65,6 +65,16 @@ def _segments(text: str) -> int:
     return value
 
 
+def _add_joints_argument(parser: argparse.ArgumentParser) -> None:
+    """``--joints`` of the rope scene (checked by RopeSceneConfig, so that --help needs no MuJoCo)."""
+    parser.add_argument(
+        "--joints",
+        default="ball",
+        help="ball: the paper's scene (default); universal: no twist, about 2x faster, not the paper's scene "
+        "(README: Speed and fidelity)",
+    )
+
+
 # ---------------------------------------------------------------------------------- commands
 def _cmd_generate(args: argparse.Namespace) -> None:
     import dataclasses
@@ -72,7 +82,7 @@ def _cmd_generate(args: argparse.Namespace) -> None:
     from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
     from ropedreamer_core.sim.scene import RopeSceneConfig
 
-    scene = dataclasses.replace(RopeSceneConfig(), n_segments=args.segments)
+    scene = dataclasses.replace(RopeSceneConfig(), n_segments=args.segments, joints=args.joints)
     spec = GenerationSpec(
         n_trajectories=args.trajectories,
         n_actions=args.actions,
@@ -156,7 +166,7 @@ def _cmd_bench_generate(args: argparse.Namespace) -> None:
         n_actions=args.actions,
         seed=args.seed,
         shard_size=1,
-        scene=RopeSceneConfig(n_segments=args.segments),
+        scene=RopeSceneConfig(n_segments=args.segments, joints=args.joints),
     )
     result = measure_throughput(spec, args.out, workers=args.workers)
     print(f"machine: {machine_description()}")
@@ -396,6 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
     p.add_argument("--actions", type=_positive_int, default=100, help="actions per trajectory T (default 100)")
     p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
+    _add_joints_argument(p)
     p.add_argument("--shard-size", type=_positive_int, default=10, help="trajectories per shard file (default 10)")
     p.set_defaults(func=_cmd_generate)
 
@@ -406,6 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectories", type=_positive_int, default=16, help="trajectories per run (default 16)")
     p.add_argument("--actions", type=_positive_int, default=50, help="actions per trajectory (default 50)")
     p.add_argument("--segments", type=_segments, default=70, help="rope segments L (default 70)")
+    _add_joints_argument(p)
     p.add_argument("--workers", type=_positive_int, default=2, help="workers of the parallel runs (default 2)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_bench_generate)

@@ -34,6 +34,7 @@ def test_every_subcommand_has_help(command):
         (["generate", "--trajectories", "2", "--out", "x", "--segments", "2"], 2, "at least 3 segments"),
         (["generate", "--trajectories", "2", "--out", "x", "--frobnicate"], 2, "unrecognized arguments"),
         (["generate", "--trajectories", "1", "--out", "/dev/null/data"], 1, "/dev/null/data"),
+        (["generate", "--trajectories", "2", "--out", "x", "--joints", "hinge"], 1, "joints must be one of"),
         (["dataset-info", "/nonexistent"], 1, "not a dataset"),
         (["no-such-command"], 2, "invalid choice"),
         (["benchmark", "--out", "x", "--models", "ganet-zz"], 2, "invalid choice"),
@@ -108,3 +109,27 @@ def test_the_shipped_checkpoint_is_found_from_the_source_tree_the_environment_an
     subprocess.run(command, check=True, capture_output=True)
     names = zipfile.ZipFile(next((tmp_path / "wheel").glob("*.whl"))).namelist()
     assert any(n.endswith(f".data/data/share/ropedreamer/models/{pretrained.SHIPPED_CHECKPOINT}") for n in names)
+
+
+def test_generate_with_universal_joints_records_them_for_the_physics_reference(tmp_path):
+    from ropedreamer_core.evaluation.physics import scene_of
+
+    out = tmp_path / "data"
+    result = run_cli(
+        "generate",
+        "--trajectories",
+        "2",
+        "--actions",
+        "2",
+        "--segments",
+        "6",
+        "--joints",
+        "universal",
+        "--out",
+        str(out),
+    )
+    assert result.returncode == 0, result.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["spec"]["scene"]["joints"] == "universal"
+    scene, _ = scene_of(manifest)
+    assert scene.joints == "universal" and scene.n_segments == 6

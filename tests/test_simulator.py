@@ -172,9 +172,11 @@ def test_bench_sim_compares_variants_on_the_same_actions_against_the_reference()
     variants = {
         "default": (scene, MotionConfig()),
         "reference": (scene.converged_reference(), MotionConfig(settle_speed_m_s=REFERENCE_SETTLE_M_S)),
+        "universal": (RopeSceneConfig(n_segments=10, joints="universal"), MotionConfig()),
     }
     results = benchmark_simulator(n_actions=3, seed=2, variants=variants)
     assert results["reference"].deviation_m.tolist() == [0.0, 0.0, 0.0]
+    assert 0 < results["universal"].deviation_m.max() < 0.02  # from its own pose, against the ball rope
     assert 0 < results["default"].deviation_m.max() < 0.02  # a short rope: up to ~1 cm
     for name, result in results.items():
         assert result.motion_steps.tolist() == [round(0.125 / variants[name][0].timestep_s)] * 3
@@ -183,3 +185,61 @@ def test_bench_sim_compares_variants_on_the_same_actions_against_the_reference()
         shares = [summary[f"share_{k}"] for k in ("position", "velocity", "actuation", "constraint", "advance")]
         assert sum(shares) + summary["share_python"] == pytest.approx(1.0)
         assert summary["share_constraint"] > 0.1 and summary["share_python"] > 0
+
+
+@pytest.fixture(scope="module")
+def universal_after_actions():
+    """A universal-joint rope (no twist) after 6 random held actions, and the plan."""
+    sim = RopeSimulator(RopeSceneConfig(joints="universal"))
+    plan = sample_trajectory_plan(np.random.default_rng(3), 70, 6)
+    return sim, plan, run_trajectory(sim, plan).states
+
+
+def test_universal_joints_bend_without_twist_and_keep_the_ropes_invariants(universal_after_actions):
+    """Two hinges (z, then y) with the ball joint's stiffness and damping per joint: 2 of its 3
+    degrees of freedom, links still exactly one length apart, the held point moved by each action."""
+    sim, plan, states = universal_after_actions
+    model = sim.model
+    hinges = model.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
+    assert hinges.sum() == 2 * 69 and (model.jnt_type == mujoco.mjtJoint.mjJNT_BALL).sum() == 0
+    assert model.nv == 6 + 2 * 69  # the ball rope has 6 + 3 * 69
+    assert np.allclose(model.jnt_stiffness[hinges], 0.005) and np.allclose(model.dof_damping[6:], 0.05)
+    links = np.linalg.norm(np.diff(states, axis=1), axis=-1)
+    assert np.abs(links - LINK_M).max() < 1e-5
+    g = plan.grasp_segment
+    moved = states[1:, g, :2] - states[:-1, g, :2]
+    assert np.abs(moved - plan.actions[:, 1:]).max() < 1e-3
+
+
+def test_a_rope_takes_another_scenes_pose_exactly_and_a_recorded_state_with_universal_joints(
+    universal_after_actions,
+):
+    """match_pose gives the ball rope the universal one's points and grasp (the bench's reference
+    start); set_rope places a universal rope on recorded points (within the settling it does)."""
+    universal, plan, states = universal_after_actions
+    ball = RopeSimulator()
+    ball.match_pose(universal)
+    assert np.abs(ball.points() - universal.points()).max() < 1e-12
+    assert ball.held_segment == plan.grasp_segment
+    assert np.array_equal(ball.data.mocap_pos, universal.data.mocap_pos)
+    assert np.abs(ball.data.qvel).max() == 0.0
+    again = RopeSimulator(RopeSceneConfig(joints="universal"))
+    again.match_pose(universal)  # hinge angles solved from the frames: the same frames back
+    assert np.abs(again.data.xquat - universal.data.xquat).max() < 1e-12
+    placed = RopeSimulator(RopeSceneConfig(joints="universal"))
+    placed.set_rope(states[-1], plan.grasp_segment)
+    assert np.abs(placed.points() - states[-1]).max() < 1e-3
+    with pytest.raises(ValueError, match="a rope of 10 segments"):
+        ball.match_pose(RopeSimulator(RopeSceneConfig(n_segments=10)))
+
+
+def test_the_joints_enter_a_manifest_only_when_they_are_not_the_papers():
+    """Manifests written before the field existed keep their hash (and resume)."""
+    from ropedreamer_core.data.generate import GenerationSpec
+
+    paper = GenerationSpec(4).to_dict()["scene"]
+    assert "joints" not in paper and RopeSceneConfig(**paper) == RopeSceneConfig()
+    universal = GenerationSpec(4, scene=RopeSceneConfig(joints="universal")).to_dict()["scene"]
+    assert universal["joints"] == "universal" and RopeSceneConfig(**universal).joints == "universal"
+    with pytest.raises(ValueError, match="joints must be one of ball, universal"):
+        RopeSceneConfig(joints="hinge")

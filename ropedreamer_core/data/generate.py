@@ -62,7 +62,7 @@ class GenerationSpec:
         return range(first, min(first + self.shard_size, self.n_trajectories))
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return {**dataclasses.asdict(self), "scene": self.scene.to_dict()}
 
 
 def simulate_trajectory(sim: RopeSimulator, spec: GenerationSpec, index: int) -> tuple[Trajectory, list[dict]]:

@@ -4,8 +4,12 @@ Every variant runs the same random actions, each from its own previous state (th
 would record in a dataset), side by side in one run, so their ratios share the machine's
 conditions. Per action: wall time, physics steps (motion / settle) and the deviation from the
 converged reference, i.e. the same action from the same state simulated with the tight numerics
-of :meth:`RopeSceneConfig.converged_reference` and settled to :data:`REFERENCE_SETTLE_M_S`; the
-deviation is the mean over segments of the distance between the two resulting states [m].
+of :meth:`RopeSceneConfig.converged_reference` of the first variant's scene and settled to
+:data:`REFERENCE_SETTLE_M_S`; the deviation is the mean over segments of the distance between the
+two resulting states [m]. A variant with the reference's joints hands it its whole physics state;
+one with other joints (a universal rope against the paper's ball joints) its pose at rest
+(:meth:`RopeSimulator.match_pose`: the settled start moves slower than 0.01 m/s; for the default
+this changes the deviation by 0.01-0.02 mm).
 The profile splits each variant's wall time by MuJoCo's own timers (collision and kinematics,
 constraint solver, integration) plus the Python around the steps.
 """
@@ -30,12 +34,15 @@ VARIANTS: dict[str, tuple[RopeSceneConfig, MotionConfig]] = {
     "cg-8": (RopeSceneConfig(iterations=8), MotionConfig()),
     "dt-7.5ms": (RopeSceneConfig(timestep_s=0.0075, grasp_timeconst_s=0.015), MotionConfig()),
     "newton-5": (RopeSceneConfig(solver="Newton", iterations=5), MotionConfig()),
+    "universal": (RopeSceneConfig(joints="universal"), MotionConfig()),
 }
 """``default``: the simulator that generates the datasets; the others change one thing each
 (``bench-sim --compare`` runs them all on the same actions): ``settle-0.05`` takes the rope as
 settled at 0.05 m/s instead of 0.01 m/s (its ropes are still creeping: a rope put down is still
 up to 14 mm above the table); ``cg-8``: 8 solver iterations instead of 10; ``dt-7.5ms``: a 7.5 ms
-step (the grasp weld's time constant must then be 15 ms); ``newton-5``: the Newton solver."""
+step (the grasp weld's time constant must then be 15 ms); ``newton-5``: the Newton solver;
+``universal``: universal joints (no twist, not the paper's scene), against the ball rope's
+reference."""
 _PROFILE_TIMERS = {
     "position": mujoco.mjtTimer.mjTIMER_POSITION,
     "velocity": mujoco.mjtTimer.mjTIMER_VELOCITY,
@@ -106,7 +113,14 @@ def benchmark_simulator(
     for t in iterator:
         segment, dx, dy = int(plan.actions[t][0]), float(plan.actions[t][1]), float(plan.actions[t][2])
         for name, sim in sims.items():
-            start = sim.physics_state()
+            target = None
+            if converged is not None:  # the reference's action from this variant's state
+                if sim.scene.joints == converged.scene.joints:
+                    converged.set_physics_state(sim.physics_state())
+                else:
+                    converged.match_pose(sim)
+                converged.apply_action(segment, dx, dy)
+                target = converged.points()
             motion, settle, timers = sim.steps.motion, sim.steps.settle, _phase_seconds(sim)
             began = time.perf_counter()
             sim.apply_action(segment, dx, dy)
@@ -114,10 +128,8 @@ def benchmark_simulator(
             phases[name] += _phase_seconds(sim) - timers
             figures[name]["motion"].append(sim.steps.motion - motion)
             figures[name]["settle"].append(sim.steps.settle - settle)
-            if converged is not None:
-                converged.set_physics_state(start)
-                converged.apply_action(segment, dx, dy)
-                gap = np.linalg.norm(converged.points() - sim.points(), axis=1)
+            if target is not None:
+                gap = np.linalg.norm(target - sim.points(), axis=1)
                 figures[name]["deviation"].append(float(np.mean(gap)))
     results = {}
     for name, sim in sims.items():

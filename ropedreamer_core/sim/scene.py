@@ -11,6 +11,13 @@ body's local +x axis, which points from segment i towards segment i+1 in both br
 Contacts: MuJoCo filters parent/child pairs (i, i+1); pairs (i, i+2) are excluded as well since
 at rest their end caps touch and produce false contacts that resist bending.
 
+Joints: ``ball`` (the paper's) joins the capsules by 3-dof ball joints: bend in two directions and
+twist. ``universal``, not the paper's scene, joins them by two hinges each (about the parent's z
+axis, then the new y axis): bend without twist. The body tree's depth in degrees of freedom sets
+what a step costs (the mass-matrix factorisations and the solver's products grow with it), and
+the universal rope has 2/3 of it: ``bench-sim --compare`` measures both, each against the ball
+rope's converged reference (a universal rope starts the reference from its pose).
+
 Table contact: the lowest point of a capsule over a plane is always one of its two end-cap centres,
 so capsule/plane contact is exactly sphere/plane contact at the joint points. Two capsules share
 each joint point, and letting both collide with the table duplicates every floor contact (two per
@@ -31,6 +38,9 @@ import dataclasses
 import xml.etree.ElementTree as ET
 
 MIN_SEGMENTS = 3
+JOINTS = ("ball", "universal")
+UNIVERSAL_AXES = ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0))
+"""Hinge axes of a universal joint, in the order MuJoCo applies them (in the child's frame)."""
 _SELF_BIT = 2  # capsule/capsule contacts
 _TABLE_BIT = 4  # joint-point sphere/table contacts
 
@@ -39,6 +49,7 @@ _TABLE_BIT = 4  # joint-point sphere/table contacts
 class RopeSceneConfig:
     """Physical and numerical parameters of the rope scene.
 
+    ``joints``: ``ball`` (the paper's) or ``universal`` (no twist; see the module docstring).
     Lengths in metres, time in seconds, stiffness in N*m/rad, damping in N*m*s/rad.
     Density (kg/m^3) is not given by the paper; 1000 gives 1.3 g per segment. The grasp weld is a
     spring-damper with time constant ``grasp_timeconst_s`` (critically damped); ``joint_armature``
@@ -52,6 +63,7 @@ class RopeSceneConfig:
     joint_stiffness: float = 0.005
     joint_damping: float = 0.05
     joint_armature: float = 1e-7
+    joints: str = "ball"
     capsule_friction: float = 0.8
     floor_friction: float = 1.0
     grasp_timeconst_s: float = 0.01
@@ -75,6 +87,16 @@ class RopeSceneConfig:
             )
         if self.solver not in ("CG", "Newton", "PGS"):
             raise ValueError(f"unknown solver {self.solver!r}")
+        if self.joints not in JOINTS:
+            raise ValueError(f"joints must be one of {', '.join(JOINTS)}, got {self.joints!r}")
+
+    def to_dict(self) -> dict:
+        """The fields as a dict, ``joints`` only when it is not the paper's ``ball``: dataset
+        manifests written before the field existed keep their hashes, and resume."""
+        fields = dataclasses.asdict(self)
+        if fields["joints"] == "ball":
+            del fields["joints"]
+        return fields
 
     def converged_reference(self) -> "RopeSceneConfig":
         """The same scene integrated tightly: dt 1 ms, Newton, dense, tolerance 1e-10."""
@@ -169,13 +191,13 @@ def build_scene_xml(config: RopeSceneConfig) -> str:
     parent = root_body
     for i in range(r + 1, n):
         parent = ET.SubElement(parent, "body", name=body_name(i), pos=_fmt(config.link_length_m, 0, 0))
-        ET.SubElement(parent, "joint", name=f"j{i}", pos=_fmt(-half, 0, 0))
+        _add_joint(parent, config.joints, f"j{i}", -half)
         _add_capsule(parent, half, config.radius_m, start_sphere=True, end_sphere=i == n - 1)
     # branch towards segment 0: child i sits one link back along -x, jointed at its end
     parent = root_body
     for i in range(r - 1, -1, -1):
         parent = ET.SubElement(parent, "body", name=body_name(i), pos=_fmt(-config.link_length_m, 0, 0))
-        ET.SubElement(parent, "joint", name=f"j{i}", pos=_fmt(half, 0, 0))
+        _add_joint(parent, config.joints, f"j{i}", half)
         _add_capsule(parent, half, config.radius_m, start_sphere=True, end_sphere=False)
 
     contact = ET.SubElement(root, "contact")
@@ -195,6 +217,15 @@ def build_scene_xml(config: RopeSceneConfig) -> str:
             solref=_fmt(config.grasp_timeconst_s, 1.0),
         )
     return ET.tostring(root, encoding="unicode")
+
+
+def _add_joint(body: ET.Element, joints: str, name: str, x_m: float) -> None:
+    """The joint(s) of ``body`` to its parent at local ``(x_m, 0, 0)``: a ball, or two hinges."""
+    if joints == "ball":
+        ET.SubElement(body, "joint", name=name, pos=_fmt(x_m, 0, 0))
+        return
+    for axis_name, axis in zip("zy", UNIVERSAL_AXES):
+        ET.SubElement(body, "joint", name=f"{name}{axis_name}", type="hinge", axis=_fmt(*axis), pos=_fmt(x_m, 0, 0))
 
 
 def _add_capsule(body: ET.Element, half_length_m: float, radius_m: float, start_sphere: bool, end_sphere: bool) -> None:

@@ -19,7 +19,14 @@ import math
 import mujoco
 import numpy as np
 
-from ropedreamer_core.sim.scene import GRIPPER_BODY, RopeSceneConfig, body_name, build_scene_xml, weld_name
+from ropedreamer_core.sim.scene import (
+    GRIPPER_BODY,
+    UNIVERSAL_AXES,
+    RopeSceneConfig,
+    body_name,
+    build_scene_xml,
+    weld_name,
+)
 
 MAX_SPEED_M_S = 5.0
 """Any body faster than this is taken as a numerical explosion."""
@@ -159,25 +166,59 @@ class RopeSimulator:
         links = np.diff(points, axis=0)
         directions = links / np.linalg.norm(links, axis=1, keepdims=True)
         directions = np.vstack([directions, directions[-1:]])
-        frames = [_swing_from_x(d) for d in directions]
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.eq_active[:] = 0
         root = self.scene.root_segment
-        for i, body in enumerate(self._body_ids):
-            address = self.model.jnt_qposadr[self.model.body_jntadr[body]]
-            if i == root:  # free joint: capsule centre and world orientation
-                self.data.qpos[address : address + 3] = points[i] + 0.5 * self.scene.link_length_m * directions[i]
-                self.data.qpos[address + 3 : address + 7] = frames[i]
-            else:  # ball joint: the rotation from the parent's frame (towards the root)
-                parent = i - 1 if i > root else i + 1
-                relative = np.empty(4)
-                mujoco.mju_mulQuat(relative, _conjugate(frames[parent]), frames[i])
-                self.data.qpos[address : address + 4] = relative
-        mujoco.mj_forward(self.model, self.data)
+        self._place(
+            points[root] + 0.5 * self.scene.link_length_m * directions[root], [_swing_from_x(d) for d in directions]
+        )
         self.steps = StepCounter()
         self._weld(held_segment)
         self._pick_height_m = self.scene.radius_m
         self.settle()
+
+    def match_pose(self, other: "RopeSimulator") -> None:
+        """Put the rope at rest in ``other``'s pose (same capsule frames; velocities zero) with the
+        same grasp, without settling: to run a scene with other joints from the same state (the
+        converged reference of ``bench-sim``). Into universal joints the capsules' twist is lost."""
+        if other.scene.n_segments != self.scene.n_segments:
+            raise ValueError(f"a rope of {other.scene.n_segments} segments, this one has {self.scene.n_segments}")
+        centre = other.data.xpos[other._body_ids[other.scene.root_segment]]
+        self._place(centre, list(other.data.xquat[other._body_ids]))
+        self.data.mocap_pos[:] = other.data.mocap_pos
+        self.data.mocap_quat[:] = other.data.mocap_quat
+        self.data.eq_active[:] = other.data.eq_active
+        self.held_segment, self._pick_height_m = other.held_segment, other._pick_height_m
+        self.steps = StepCounter()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _place(self, root_centre_m: np.ndarray, frames: list[np.ndarray]) -> None:
+        """Reset to the rope whose root capsule is centred at ``root_centre_m (3,)`` and whose capsules
+        have the world ``frames`` (L quaternions (w, x, y, z), local +x along the capsule), nothing
+        grasped. Ball joints take the frames exactly; universal joints, from the root outward,
+        the frames that point each capsule along its frame's x axis without twist."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.eq_active[:] = 0
+        root = self.scene.root_segment
+        placed = {root: np.asarray(frames[root], dtype=np.float64)}
+        address = self.model.jnt_qposadr[self.model.body_jntadr[self._body_ids[root]]]
+        self.data.qpos[address : address + 3] = root_centre_m
+        self.data.qpos[address + 3 : address + 7] = placed[root]
+        outward = [*range(root + 1, self.scene.n_segments), *range(root - 1, -1, -1)]
+        for i in outward:  # each after its parent (the neighbour towards the root)
+            parent = placed[i - 1 if i > root else i + 1]
+            relative = _quat_mul(_conjugate(parent), np.asarray(frames[i], dtype=np.float64))
+            joint = self.model.body_jntadr[self._body_ids[i]]
+            address = self.model.jnt_qposadr[joint]
+            if self.scene.joints == "ball":  # the rotation from the parent's frame
+                self.data.qpos[address : address + 4] = relative
+                placed[i] = np.asarray(frames[i], dtype=np.float64)
+            else:  # hinge angles about z, then y, that point the capsule along its frame's x
+                x = _rotate(relative, np.array([1.0, 0.0, 0.0]))
+                yaw, pitch = math.atan2(x[1], x[0]), math.atan2(-x[2], math.hypot(x[0], x[1]))
+                self.data.qpos[address] = yaw
+                self.data.qpos[self.model.jnt_qposadr[joint + 1]] = pitch
+                turn = _quat_mul(_axis_angle(UNIVERSAL_AXES[0], yaw), _axis_angle(UNIVERSAL_AXES[1], pitch))
+                placed[i] = _quat_mul(parent, turn)
+        mujoco.mj_forward(self.model, self.data)
 
     def _weld(self, segment: int) -> None:
         """Weld the gripper to ``segment``'s recorded point where it is now."""
@@ -276,3 +317,21 @@ def _swing_from_x(direction: np.ndarray) -> np.ndarray:
 
 def _conjugate(q: np.ndarray) -> np.ndarray:
     return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, a, b)
+    return out
+
+
+def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    mujoco.mju_rotVecQuat(out, v, q)
+    return out
+
+
+def _axis_angle(axis: tuple[float, float, float], angle: float) -> np.ndarray:
+    out = np.empty(4)
+    mujoco.mju_axisAngle2Quat(out, np.asarray(axis), angle)
+    return out
