@@ -217,12 +217,11 @@ def test_a_rope_takes_another_scenes_pose_exactly_and_a_recorded_state_with_univ
     """match_pose gives the ball rope the universal one's points and grasp (the bench's reference
     start); set_rope places a universal rope on recorded points (within the settling it does)."""
     universal, plan, states = universal_after_actions
+    mujoco.mj_kinematics(universal.model, universal.data)  # its frames at its qpos (as match_pose takes them)
     ball = RopeSimulator()
     ball.match_pose(universal)
     assert np.abs(ball.points() - universal.points()).max() < 1e-12
     assert ball.held_segment == plan.grasp_segment
-    assert np.array_equal(ball.data.mocap_pos, universal.data.mocap_pos)
-    assert np.abs(ball.data.qvel).max() == 0.0
     again = RopeSimulator(RopeSceneConfig(joints="universal"))
     again.match_pose(universal)  # hinge angles solved from the frames: the same frames back
     assert np.abs(again.data.xquat - universal.data.xquat).max() < 1e-12

@@ -13,6 +13,7 @@ orientations are the capsules' world quaternions ``(L, 4)`` (w, x, y, z), local 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 
@@ -181,8 +182,10 @@ class RopeSimulator:
         converged reference of ``bench-sim``). Into universal joints the capsules' twist is lost."""
         if other.scene.n_segments != self.scene.n_segments:
             raise ValueError(f"a rope of {other.scene.n_segments} segments, this one has {self.scene.n_segments}")
-        centre = other.data.xpos[other._body_ids[other.scene.root_segment]]
-        self._place(centre, list(other.data.xquat[other._body_ids]))
+        current = copy.copy(other.data)  # frames of its qpos now (after a step xpos lags one step)
+        mujoco.mj_kinematics(other.model, current)
+        centre = current.xpos[other._body_ids[other.scene.root_segment]].copy()
+        self._place(centre, list(current.xquat[other._body_ids].copy()))
         self.data.mocap_pos[:] = other.data.mocap_pos
         self.data.mocap_quat[:] = other.data.mocap_quat
         self.data.eq_active[:] = other.data.eq_active
@@ -212,6 +215,7 @@ class RopeSimulator:
                 self.data.qpos[address : address + 4] = relative
                 placed[i] = np.asarray(frames[i], dtype=np.float64)
             else:  # hinge angles about z, then y, that point the capsule along its frame's x
+                # (yaw in (-pi, pi], pitch in [-pi/2, pi/2]: the same points, whichever angles made them)
                 x = _rotate(relative, np.array([1.0, 0.0, 0.0]))
                 yaw, pitch = math.atan2(x[1], x[0]), math.atan2(-x[2], math.hypot(x[0], x[1]))
                 self.data.qpos[address] = yaw

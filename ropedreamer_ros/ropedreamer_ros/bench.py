@@ -13,8 +13,9 @@ then from this process:
   ``--rates`` for 2 s (reliable QoS), then counts per rate how many reached the bag;
 - load: starts the installed ``sim`` as well and publishes ``--load-hz`` plans per second of
   ``--load-actions`` actions for ``--load-seconds``, each named ``plan L<k>``; a plan is answered
-  when its forecast's plan record arrives (latency p50/p90/p99 from publishing it, split at the
-  sim's first executed row of the plan: waiting for the sim, then the predictor), or counted
+  when its forecast's plan record arrives (latency p50/p90/p99 from publishing it, split where the
+  sim reports the plan's first executed row: its current action and that row, then the
+  predictor, which forecasts a plan the busy sim started from that row's start state), or counted
   by the predictor as superseded (a newer plan replaced it first) or as left without a forecast
   (with its reason, e.g. still waiting for the sim at the end); ``unaccounted`` are plans neither
   answered nor counted, i.e. lost without a word.
@@ -226,13 +227,14 @@ def main() -> None:
         + f"{len(load_sent) - len(load_answered) - superseded - sum(unanswered.values())} unaccounted; answered "
         + (_percentiles(latencies) if latencies else "none")
     )
-    split = [k for k in load_answered if k in load_started]
+    split = [k for k in load_answered if load_started.get(k, np.inf) <= load_answered[k]]
     if split:
         print(
-            "  of which waiting for the sim to start the plan: "
+            "  of which until the sim reported the plan's first row (its current action, then that row): "
             + _percentiles([1e3 * (load_started[k] - load_sent[k]) for k in split])
-            + "; from its start to the answer (the predictor): "
+            + "; from there to the answer (the predictor): "
             + _percentiles([1e3 * (load_answered[k] - load_started[k]) for k in split])
+            + f" ({len(load_answered) - len(split)} answered before their first row was reported: not split)"
         )
     from rosbags.highlevel import AnyReader
 

@@ -24,7 +24,7 @@ get no forecast either; each is logged, and the totals by reason at shutdown.
 Load: the message callbacks only decode and pair messages; the model runs on a worker thread.
 It forecasts plans newest first and, when no plan waits, filters the newest observed window
 into its belief ahead of the next plan (windows that a newer one replaced before the worker got
-to them are never filtered; the count at shutdown). A plan that arrives while a forecast is
+to them are filtered only if a plan needs them; the counts at shutdown). A plan that arrives while a forecast is
 running waits; a newer one replaces it, as it replaces a plan waiting for a busy sim; every plan
 replaced so is counted and logged (``superseded``, at most one warning per second; the total at
 shutdown), never dropped in silence: when plans arrive faster than forecasts, the latency stays
@@ -104,13 +104,13 @@ class PredictorNode(Node):
         self._newest_window = None  # (history revision, window) of the newest window
         self._beliefs: dict[int, object] = {}  # history revision -> belief (the worker's only)
         self.windows_seen = 0  # windows the history produced (the executor thread's count)
-        self.windows_filtered = 0  # windows the worker filtered into a belief
+        self.filterings = 0  # windows the worker filtered into a belief (ahead of time or for a plan)
         self.held_segment: int | None = None  # from rope/held_segment; None: not heard yet
         self._state_received_at: float | None = None  # time.monotonic() of the newest state
         self._plan_lengths: dict[str, int] = {}  # rows of the plans seen, by id (the newest 100)
         self._running: tuple[str, int, float] | None = None  # plan, row, time of the newest executed action
         self._waiting: dict[str, tuple[np.ndarray, float]] = {}  # plans the busy sim has not started, by id
-        self._queued = None  # (plan id, rows, arrival time, belief, start stamp): the next forecast
+        self._queued = None  # (plan id, rows, arrival time, history revision, window): the next forecast
         self.superseded = 0  # plans replaced before their forecast ran
         self.not_forecast: collections.Counter[str] = collections.Counter()  # other plans left without, by reason
         self._starts: dict[str, int] = {}  # times the sim started each plan (the newest 100 ids)
@@ -310,9 +310,7 @@ class PredictorNode(Node):
                 if self._stopping:
                     return  # shutting down: the context may have gone first
                 what = "filtering the newest window" if job is None else f"forecast of plan {job[0]}"
-                self.get_logger().error(f"{what} failed: {type(error).__name__}: {error}")
-                if job is None:  # not again: the next plan tries it once more and reports it
-                    _keep_newest(self._beliefs, newest[0], None, RECENT_WINDOWS)
+                self.get_logger().error(f"{what} failed: {type(error).__name__}: {error}", throttle_duration_sec=1.0)
 
     def _newest_unfiltered(self) -> bool:
         return self._newest_window is not None and self._newest_window[0] not in self._beliefs
@@ -321,9 +319,11 @@ class PredictorNode(Node):
         """Return the belief of ``window`` (history ``revision``), filtered once, on the worker thread."""
         belief = self._beliefs.get(revision)
         if belief is None:
-            belief = self.forecaster.observe(window.states[None], window.actions[None])
-            _keep_newest(self._beliefs, revision, belief, RECENT_WINDOWS)
-            self.windows_filtered += 1
+            self.filterings += 1
+            try:
+                belief = self.forecaster.observe(window.states[None], window.actions[None])
+            finally:  # a failed one is marked (None), not retried ahead of time: only when a plan asks
+                _keep_newest(self._beliefs, revision, belief, RECENT_WINDOWS)
         return belief
 
     def _publish_forecast(self, identity: str, plan: np.ndarray, start: float, revision: int, window) -> None:
@@ -352,8 +352,8 @@ class PredictorNode(Node):
         if self.superseded:
             self.get_logger().info(f"{self.superseded} plans were superseded before their forecast")
         self.get_logger().info(
-            f"filtered {self.windows_filtered} of {self.windows_seen} observed windows "
-            "(the others were replaced by a newer one before the model was free)"
+            f"{self.windows_seen} observed windows, {self.filterings} filtered into beliefs "
+            "(ahead of a plan when the model was free, or for a plan; newer windows replaced the others first)"
         )
         for reason, count in self.not_forecast.items():
             if count:

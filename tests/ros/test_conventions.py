@@ -439,21 +439,26 @@ def test_windows_arriving_faster_than_the_model_are_skipped_and_a_plan_gets_the_
     probe.wait_for_subscribers("/rope/state", 1)
     _feed_until_ready(probe, predictor)  # the rope, stamped 0.0: the first window
     time.sleep(0.5)
-    steps = 100
-    for k in range(1, steps + 1):  # every 0.5 ms: far faster than one filtering (3-20 ms here)
-        action = encode_executed_action(np.array([3.0, 0.0, 0.001]), Stamp(k - 1, 0), Stamp(k, 0))
+    steps = 80  # within the predictor's queue depth (100) on each topic
+    burst = [
+        (
+            encode_executed_action(np.array([3.0, 0.0, 0.001]), Stamp(k - 1, 0), Stamp(k, 0)),
+            encode_pose_array(ROPE + [0.0, 0.001 * k, 0.0], stamp=Stamp(k, 0)),
+        )
+        for k in range(1, steps + 1)
+    ]
+    for action, state in burst:  # as fast as they go out: ~0.1 ms a step, one filtering takes 3-20 ms here
         executed.publish(action)
-        states.publish(encode_pose_array(ROPE + [0.0, 0.001 * k, 0.0], stamp=Stamp(k, 0)))
-        time.sleep(0.0005)
+        states.publish(state)
     time.sleep(1.0)
     probe.publish_plan([3.0, 0.0, 0.02])
     probe.spin_until(lambda: answered, what="the plan's forecast")
     assert predictor.stop() == 0
     log = predictor.log()
     assert answered[0][1] == Stamp(steps, 0)  # from the newest state
-    found = re.search(r"filtered (\d+) of (\d+) observed windows", log)
+    found = re.search(r"(\d+) observed windows, (\d+) filtered into beliefs", log)
     assert found, log
-    filtered, seen = int(found.group(1)), int(found.group(2))
+    seen, filtered = int(found.group(1)), int(found.group(2))
     assert seen == steps + 1 and 1 <= filtered < seen // 2, log
     assert "dropped" not in log and "Traceback" not in log
 
