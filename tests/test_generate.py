@@ -61,7 +61,7 @@ def test_killed_run_resumes_and_keeps_finished_shards(tmp_path, reference_datase
         generate_dataset(SMALL, tmp_path, progress=kill_after_two)
     with pytest.raises(ValueError, match="unfinished"):
         load_dataset(tmp_path)
-    kept = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("shard_*.npz")}
+    kept = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("shard_*[0-9].npz")}
     assert len(kept) == 2
     seen = []
     generate_dataset(SMALL, tmp_path, progress=lambda done, total: seen.append(done))

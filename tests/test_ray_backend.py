@@ -89,8 +89,8 @@ def _run_to_the_end(out: Path) -> str:
 
 
 def _assert_same_files(a: Path, b: Path) -> None:
-    names = sorted(p.name for p in a.glob("shard_*.npz"))
-    assert names == sorted(p.name for p in b.glob("shard_*.npz")) and len(names) == SPEC.n_shards
+    names = sorted(p.name for p in a.glob("shard_*[0-9].npz"))
+    assert names == sorted(p.name for p in b.glob("shard_*[0-9].npz")) and len(names) == SPEC.n_shards
     for name in names:
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     assert load_dataset(a).manifest["split"] == load_dataset(b).manifest["split"]
@@ -125,11 +125,11 @@ def test_a_killed_run_resumes_with_the_missing_shards(tmp_path, local_reference)
     process = _start(tmp_path)
     try:
         deadline = time.monotonic() + 120
-        while not list(tmp_path.glob("shard_*.npz")) and time.monotonic() < deadline:
+        while not list(tmp_path.glob("shard_*[0-9].npz")) and time.monotonic() < deadline:
             time.sleep(0.05)
     finally:
         _end_group(process)  # kill -9 of the driver and its cluster mid-run
-    kept = {p.name: p.read_bytes() for p in tmp_path.glob("shard_*.npz")}
+    kept = {p.name: p.read_bytes() for p in tmp_path.glob("shard_*[0-9].npz")}
     assert 1 <= len(kept) < SPEC.n_shards
     with pytest.raises(ValueError, match="unfinished"):
         load_dataset(tmp_path)
