@@ -196,6 +196,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         "direction_loss_weight": args.direction_loss_weight,
         "frame": args.frame,
         "mirror": args.mirror,
+        "reverse": args.reverse,
         "train_trajectories": args.train_trajectories,
         "init": args.init,
         "precision": args.precision,
@@ -492,6 +493,12 @@ def build_parser() -> argparse.ArgumentParser:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="mirror augmentation y -> -y of half the windows (preset fit: on)",
+    )
+    p.add_argument(
+        "--reverse",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="reversal augmentation: half the windows numbered from the rope's other end (default off)",
     )
     p.add_argument(
         "--train-trajectories",

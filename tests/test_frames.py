@@ -95,3 +95,24 @@ def test_mirror_reflects_only_the_chosen_windows_and_twice_is_the_identity():
     assert torch.equal(a[2, :, 2], -actions[2, :, 2]) and torch.equal(a[2, :, :2], actions[2, :, :2])
     p2, a2 = mirror_y(p, a, which)
     assert torch.equal(p2, points) and torch.equal(a2, actions)
+
+
+def test_reversal_renumbers_the_chosen_windows_from_the_other_end_and_keeps_the_links():
+    from ropedreamer_core.models.frames import reverse_chain
+
+    points = ropes()  # (B, T, L, 3), exact links
+    n = points.shape[-2]
+    actions = torch.tensor([[[3.0, 0.01, -0.02]] * (points.shape[1] - 1)] * points.shape[0])
+    which = torch.tensor([True] + [False] * (points.shape[0] - 1))
+    p, a = reverse_chain(points, actions, which)
+    assert torch.equal(p[1:], points[1:]) and torch.equal(a[1:], actions[1:])
+    # point i of the reversed rope is point L-i of the original; point 0 continues the last link
+    assert torch.equal(p[0, :, 1:], points[0, :, 1:].flip(-2))
+    assert torch.allclose(p[0, :, 0], 2 * points[0, :, -1] - points[0, :, -2])
+    links = torch.linalg.vector_norm(p.diff(dim=-2), dim=-1)
+    assert torch.allclose(links, torch.full_like(links, 0.01), atol=1e-6)
+    assert torch.equal(a[0, :, 0], torch.full_like(a[0, :, 0], n - 1 - 3.0))
+    assert torch.equal(a[0, :, 1:], actions[0, :, 1:])
+    # twice gives the original back, but for point 0 (re-estimated from the links)
+    p2, a2 = reverse_chain(p, a, which)
+    assert torch.allclose(p2[..., 1:, :], points[..., 1:, :]) and torch.equal(a2, actions)

@@ -242,3 +242,31 @@ def test_the_joints_enter_a_manifest_only_when_they_are_not_the_papers():
     assert universal["joints"] == "universal" and RopeSceneConfig(**universal).joints == "universal"
     with pytest.raises(ValueError, match="joints must be one of ball, universal"):
         RopeSceneConfig(joints="hinge")
+
+
+def test_a_rope_read_from_its_other_end_moves_as_the_reversal_augmentation_assumes():
+    """Grasping segment L-1-u of the rope turned end for end (a half turn about z, as the reset
+    rope is straight and centred) gives, read backwards, the trajectory of grasping u: within the
+    solver's own error after one action (its tree is rooted at the middle, which reversal moves
+    by one segment; bench-sim: 1.3 mm mean, 2.5 max), the unrecorded end point within 0.5 mm."""
+    import torch
+
+    from ropedreamer_core.models.frames import reverse_chain
+    from ropedreamer_core.sim.protocol import TrajectoryPlan
+
+    n = 70
+    sim = RopeSimulator(RopeSceneConfig(n_segments=n))
+    plan = sample_trajectory_plan(np.random.default_rng(5), n, 1)
+    original = run_trajectory(sim, plan).states
+    turned_plan = TrajectoryPlan(n - 1 - plan.grasp_segment, plan.actions * [-1, -1, -1] + [n - 1, 0, 0])
+    turned = run_trajectory(sim, turned_plan)
+    states, actions = reverse_chain(
+        torch.from_numpy(turned.states)[None] * torch.tensor([-1.0, -1.0, 1.0]),  # (x, y, z)
+        torch.from_numpy(turned.actions)[None] * torch.tensor([1.0, -1.0, -1.0]),  # (segment, dx, dy)
+        torch.tensor([True]),
+    )
+    assert np.array_equal(actions[0].numpy(), plan.actions.astype(np.float32))
+    distance = np.linalg.norm(states[0].numpy() - original, axis=-1)
+    assert np.abs(original[..., 1]).max() > 0.02  # the rope did leave the x axis
+    assert distance[:, 0].max() < 5e-4  # the end point continued from the last link
+    assert distance.mean() < 2.5e-3 and distance.max() < 5e-3

@@ -245,3 +245,22 @@ def test_cosine_schedule_warms_up_then_decays_to_a_tenth():
     assert TrainConfig(lr=1e-3).learning_rate(50, 110) == 1e-3
     with pytest.raises(ValueError, match="lr_schedule"):
         TrainConfig(lr_schedule="linear")
+
+
+def test_reversal_augmentation_is_deterministic_and_resumes_runs_saved_before_it(tiny_dataset_dir, tmp_path):
+    one_epoch = dataclasses.replace(TINY, epochs=1, window=8, seed=2)  # 4 of its 6 windows reversed
+    plain = train(tiny_dataset_dir, tmp_path / "plain", one_epoch)["history"][0]["train_loss"]
+    reversed_runs = [
+        train(tiny_dataset_dir, tmp_path / f"reversed{i}", dataclasses.replace(one_epoch, reverse=True))
+        for i in range(2)
+    ]
+    assert reversed_runs[0]["history"][0]["train_loss"] == reversed_runs[1]["history"][0]["train_loss"]
+    assert reversed_runs[0]["history"][0]["train_loss"] != plain  # other windows were trained on
+    # a run saved before the setting existed resumes (its absence reads as off), and is refused with it on
+    last = tmp_path / "plain" / "last.pt"
+    payload = torch.load(last, weights_only=True)
+    del payload["training"]["config"]["reverse"]
+    torch.save(payload, last)
+    assert train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=2))["epoch"] == 2
+    with pytest.raises(ValueError, match=r"other settings \(reverse\)"):
+        train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=3, reverse=True))

@@ -78,3 +78,23 @@ def mirror_y(points: torch.Tensor, actions: torch.Tensor, which: torch.Tensor) -
     )
     actions = torch.cat([actions[..., :2], actions[..., 2:] * sign.reshape((-1,) + (1,) * (actions.ndim - 1))], dim=-1)
     return points, actions
+
+
+def reverse_chain(
+    points: torch.Tensor, actions: torch.Tensor, which: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Number the rope from its other end where ``which (B,)`` is true: ``points (B, ..., L, 3)``
+    [m] are capsule start points, so the reversed rope's are the last capsule's end point, then
+    points L-1 down to 1; actions ``(B, T, 3)`` ``[segment, dx, dy]`` move segment L-1-segment.
+
+    The end point is not recorded: it continues the last link (a free end carries no bending
+    moment; 0.1 mm from the simulator's end point on settled ropes). A uniform rope is the same
+    rope read from either end, so a reversed window is another trajectory of the scene, up to
+    the solver's own error (the simulator builds its tree from the middle; README "Training")."""
+    n = points.shape[-2]
+    end = 2 * points[..., -1:, :] - points[..., -2:-1, :]
+    flipped = torch.cat([end, points[..., 1:, :].flip(-2)], dim=-2)
+    mask = which.reshape((-1,) + (1,) * (points.ndim - 1))
+    points = torch.where(mask, flipped, points)
+    segment = torch.where(which.reshape(-1, 1), (n - 1) - actions[..., 0], actions[..., 0])
+    return points, torch.cat([segment.unsqueeze(-1), actions[..., 1:]], dim=-1)

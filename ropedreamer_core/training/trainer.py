@@ -37,7 +37,7 @@ from ropedreamer_core.models.checkpoint import (
     read_checkpoint_dict,
     save_checkpoint,
 )
-from ropedreamer_core.models.frames import mirror_y
+from ropedreamer_core.models.frames import mirror_y, reverse_chain
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import build_model, model_config
 from ropedreamer_core.training.distributed import LossModule, Ranks, init_ranks, leave
@@ -87,6 +87,10 @@ class TrainConfig:
     mirror: bool = False
     """Mirror augmentation: each window is reflected y -> -y (points and dy) with probability
     1/2. The table scene is symmetric under the reflection (tested against the simulator)."""
+    reverse: bool = False
+    """Reversal augmentation: each window's rope is numbered from its other end (points and the
+    held segment, :func:`~ropedreamer_core.models.frames.reverse_chain`) with probability 1/2,
+    drawn independently of the mirror."""
     train_trajectories: int = 0
     """Train on the first this many trajectories of the training split (0: all; learning curves)."""
     init: str = ""
@@ -160,14 +164,22 @@ def choose_device(device: str = "auto") -> torch.device:
 
 
 def window_inputs(
-    io: ModelIO, split: Split, rows: np.ndarray, window: int, mirrored: np.ndarray | None = None
+    io: ModelIO,
+    split: Split,
+    rows: np.ndarray,
+    window: int,
+    mirrored: np.ndarray | None = None,
+    reversed_: np.ndarray | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Windows ``rows`` of ``split`` as the model sees them (:meth:`ModelIO.encode`): normalised
     state vectors ``(n, window, D)`` and actions ``(n, window - 1, 3)``; windows where
-    ``mirrored (n,)`` is true are reflected y -> -y first."""
+    ``mirrored (n,)`` is true are reflected y -> -y first, those where ``reversed_ (n,)`` is true
+    numbered from the rope's other end."""
     points, actions = gather(split.points, split.actions, rows, window)
     if mirrored is not None and mirrored.any():
         points, actions = mirror_y(points, actions, torch.from_numpy(mirrored).to(points.device))
+    if reversed_ is not None and reversed_.any():
+        points, actions = reverse_chain(points, actions, torch.from_numpy(reversed_).to(points.device))
     states, moves, _ = io.encode(points, actions)
     return states, moves
 
@@ -357,17 +369,19 @@ def _train(
         torch.manual_seed(int(rng.integers(2**62)) + ranks.rank)  # own sampling noise per rank
         rows = epoch_windows(n_train, n_states, config.window, rng)
         mirrored = rng.random(len(rows)) < 0.5 if config.mirror else np.zeros(len(rows), dtype=bool)
+        reversed_ = rng.random(len(rows)) < 0.5 if config.reverse else np.zeros(len(rows), dtype=bool)
         model.train()
         start, sums, count = time.perf_counter(), {}, 0
         for i, batch in enumerate(_batches(rows, config.batch_size, config.max_batches_per_epoch)):
-            flips = mirrored[i * config.batch_size : i * config.batch_size + len(batch)]
-            batch, flips = ranks.shard(batch), ranks.shard(flips)
+            part = slice(i * config.batch_size, i * config.batch_size + len(batch))
+            flips, turns = ranks.shard(mirrored[part]), ranks.shard(reversed_[part])
+            batch = ranks.shard(batch)
             for group in optimizer.param_groups:
                 group["lr"] = config.learning_rate(done, total)
             done += 1
             if not len(batch):  # a last batch smaller than the world size
                 continue
-            inputs = window_inputs(io, train_split, batch, config.window, flips)
+            inputs = window_inputs(io, train_split, batch, config.window, flips, turns)
             parts = train_step(step, optimizer, *inputs, error, config, dev)
             for key, value in parts.items():
                 sums[key] = sums.get(key, 0.0) + value * len(batch)
@@ -470,9 +484,9 @@ def _resume(
 ) -> dict:
     payload = read_checkpoint_dict(path)
     saved = payload["training"]
-    changed = sorted(
-        k for k, v in dataclasses.asdict(config).items() if k not in _STOPPING and saved["config"].get(k) != v
-    )
+    # settings added since a run was saved count as their defaults
+    saved_config = {**dataclasses.asdict(TrainConfig()), **saved["config"]}
+    changed = sorted(k for k, v in dataclasses.asdict(config).items() if k not in _STOPPING and saved_config[k] != v)
     if changed:
         raise ValueError(f"{path.parent} holds a run with other settings ({', '.join(changed)}); use another --out")
     if payload["data"]["manifest_hash"] != data_record["manifest_hash"]:
