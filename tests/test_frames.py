@@ -100,7 +100,7 @@ def test_mirror_reflects_only_the_chosen_windows_and_twice_is_the_identity():
 def test_reversal_renumbers_the_chosen_windows_from_the_other_end_and_keeps_the_links():
     from ropedreamer_core.models.frames import reverse_chain
 
-    points = ropes()  # (B, T, L, 3), exact links
+    points = ropes(batch=3, steps=5)  # (B, T, L, 3), exact links
     n = points.shape[-2]
     actions = torch.tensor([[[3.0, 0.01, -0.02]] * (points.shape[1] - 1)] * points.shape[0])
     which = torch.tensor([True] + [False] * (points.shape[0] - 1))

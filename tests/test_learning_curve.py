@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.pipelines.learning_curve import fit_power_law, run_learning_curve
@@ -49,6 +50,17 @@ def test_a_finished_run_of_the_same_recipe_stands_for_its_size_and_another_is_re
     again = run_learning_curve(curve_dataset_dir, tmp_path / "b", (1, 3), epochs=1, reuse={3: run_3}, **recipe)
     assert not (tmp_path / "b" / "runs" / "n3").exists()  # not trained again
     assert again["reused"] == {"3": run_3} and again["curves"] == first["curves"]
+    # a run saved before a setting existed (here: reverse) is that setting's default
+    older = tmp_path / "older.pt"
+    payload = torch.load(run_3, weights_only=True)
+    del payload["training"]["config"]["reverse"]
+    torch.save(payload, older)
+    assert (
+        run_learning_curve(curve_dataset_dir, tmp_path / "e", (1, 3), epochs=1, reuse={3: str(older)}, **recipe)[
+            "curves"
+        ]
+        == first["curves"]
+    )
     with pytest.raises(ValueError, match="train_trajectories 3 instead of 1"):
         run_learning_curve(curve_dataset_dir, tmp_path / "c", (1, 3), epochs=1, reuse={1: run_3}, **recipe)
     with pytest.raises(ValueError, match="epochs 1 instead of 2"):

@@ -245,10 +245,12 @@ def test_the_joints_enter_a_manifest_only_when_they_are_not_the_papers():
 
 
 def test_a_rope_read_from_its_other_end_moves_as_the_reversal_augmentation_assumes():
-    """Grasping segment L-1-u of the rope turned end for end (a half turn about z, as the reset
-    rope is straight and centred) gives, read backwards, the trajectory of grasping u: within the
-    solver's own error after one action (its tree is rooted at the middle, which reversal moves
-    by one segment; bench-sim: 1.3 mm mean, 2.5 max), the unrecorded end point within 0.5 mm."""
+    """Grasping segment L-1-u of the rope turned end for end (a half turn about z: the reset rope
+    is straight and centred) gives, read backwards, the trajectory of grasping u, as closely as
+    the solver's own error allows (its tree is rooted at the middle segment, which reversal moves
+    by one): measured 1.1-1.8 mm mean after one action and 1.4-2.5 mm after three, where 12
+    instead of 10 solver iterations move the same trajectories by 0.2-2.6 mm. The unrecorded end
+    point, continued from the last link, is within 0.15 mm of the simulator's on the bent ropes."""
     import torch
 
     from ropedreamer_core.models.frames import reverse_chain
@@ -256,17 +258,25 @@ def test_a_rope_read_from_its_other_end_moves_as_the_reversal_augmentation_assum
 
     n = 70
     sim = RopeSimulator(RopeSceneConfig(n_segments=n))
-    plan = sample_trajectory_plan(np.random.default_rng(5), n, 1)
-    original = run_trajectory(sim, plan).states
-    turned_plan = TrajectoryPlan(n - 1 - plan.grasp_segment, plan.actions * [-1, -1, -1] + [n - 1, 0, 0])
-    turned = run_trajectory(sim, turned_plan)
-    states, actions = reverse_chain(
-        torch.from_numpy(turned.states)[None] * torch.tensor([-1.0, -1.0, 1.0]),  # (x, y, z)
-        torch.from_numpy(turned.actions)[None] * torch.tensor([1.0, -1.0, -1.0]),  # (segment, dx, dy)
-        torch.tensor([True]),
+    for seed in (5, 8):
+        plan = sample_trajectory_plan(np.random.default_rng(seed), n, 3)
+        original = run_trajectory(sim, plan).states
+        turned_plan = TrajectoryPlan(n - 1 - plan.grasp_segment, plan.actions * [-1, -1, -1] + [n - 1, 0, 0])
+        turned = run_trajectory(sim, turned_plan)
+        states, actions = reverse_chain(
+            torch.from_numpy(turned.states)[None] * torch.tensor([-1.0, -1.0, 1.0]),  # (x, y, z)
+            torch.from_numpy(turned.actions)[None] * torch.tensor([1.0, -1.0, -1.0]),  # (segment, dx, dy)
+            torch.tensor([True]),
+        )
+        assert np.array_equal(actions[0].numpy(), plan.actions.astype(np.float32))
+        assert np.abs(original[..., 1]).max() > 0.02  # the rope did leave the x axis
+        mean_distance = np.linalg.norm(states[0].numpy() - original, axis=-1).mean(-1)
+        assert mean_distance[1] < 2.5e-3 and mean_distance.max() < 3e-3
+    # the end point a reversed window starts from, on the bent rope the last trajectory left
+    w, x, y, z = sim.orientations()[-1]
+    end = sim.points()[-1] + sim.scene.link_length_m * np.array(
+        [1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)]
     )
-    assert np.array_equal(actions[0].numpy(), plan.actions.astype(np.float32))
-    distance = np.linalg.norm(states[0].numpy() - original, axis=-1)
-    assert np.abs(original[..., 1]).max() > 0.02  # the rope did leave the x axis
-    assert distance[:, 0].max() < 5e-4  # the end point continued from the last link
-    assert distance.mean() < 2.5e-3 and distance.max() < 5e-3
+    points = sim.points()
+    assert np.abs(points[:, 2] - points[0, 2]).max() > 0.02  # lifted and bent, not straight
+    assert np.linalg.norm(2 * points[-1] - points[-2] - end) < 1.5e-4

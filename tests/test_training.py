@@ -261,6 +261,6 @@ def test_reversal_augmentation_is_deterministic_and_resumes_runs_saved_before_it
     payload = torch.load(last, weights_only=True)
     del payload["training"]["config"]["reverse"]
     torch.save(payload, last)
-    assert train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=2))["epoch"] == 2
     with pytest.raises(ValueError, match=r"other settings \(reverse\)"):
-        train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=3, reverse=True))
+        train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=2, reverse=True))
+    assert train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=2))["epoch"] == 2

@@ -22,7 +22,7 @@ from ropedreamer_core.data.manifest import manifest_hash, read_manifest
 from ropedreamer_core.evaluation.report import evaluate
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.progress import progress_bar
-from ropedreamer_core.training.trainer import BEST, PRESETS, TrainConfig, train
+from ropedreamer_core.training.trainer import BEST, PRESETS, TrainConfig, saved_train_config, train
 
 CURVE_STEPS = (1, 10, 50)
 """Forecast steps the curve follows (beside the posterior reconstruction)."""
@@ -116,7 +116,7 @@ def check_reused(path: str | os.PathLike, data_dir: str | os.PathLike, config: T
     manifest = read_manifest(data_dir)  # the hash and the split, without loading the shards
     if checkpoint.data.get("manifest_hash") != manifest_hash(manifest):
         raise ValueError(f"{path} was trained on other data than {data_dir} (manifest hash differs)")
-    trained = dict(checkpoint.training["config"])
+    trained = saved_train_config(checkpoint.training["config"])
     n_train = len(manifest["split"]["train"])
     if trained.get("train_trajectories", 0) in (0, n_train) and config.train_trajectories == n_train:
         trained["train_trajectories"] = n_train  # 0: the whole training split

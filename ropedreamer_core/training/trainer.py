@@ -157,6 +157,12 @@ class Split:
         return Split(self.points.to(device), self.actions.to(device))
 
 
+def saved_train_config(saved: dict) -> dict:
+    """A checkpoint's training settings with those added since it was saved at their defaults
+    (every new setting defaults to what runs did before it existed), for comparing runs."""
+    return {**dataclasses.asdict(TrainConfig()), **saved}
+
+
 def choose_device(device: str = "auto") -> torch.device:
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -484,8 +490,7 @@ def _resume(
 ) -> dict:
     payload = read_checkpoint_dict(path)
     saved = payload["training"]
-    # settings added since a run was saved count as their defaults
-    saved_config = {**dataclasses.asdict(TrainConfig()), **saved["config"]}
+    saved_config = saved_train_config(saved["config"])
     changed = sorted(k for k, v in dataclasses.asdict(config).items() if k not in _STOPPING and saved_config[k] != v)
     if changed:
         raise ValueError(f"{path.parent} holds a run with other settings ({', '.join(changed)}); use another --out")
