@@ -1,4 +1,4 @@
-"""ament_python package: ``ros2 run ropedreamer_ros {sim,predictor,recorder}``."""
+"""ament_python package: ``ros2 run ropedreamer_ros {sim,predictor,recorder,planner,bench,demo,demo_plan}``."""
 
 from glob import glob
 
