@@ -264,6 +264,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         physics=args.physics,
         workers=args.workers,
         physics_progress=progress_bar("physics", "rollout"),
+        reversed_=args.reversed,
     )
     if report["rollouts"] < args.rollouts:
         print(
@@ -570,6 +571,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--workers", type=_positive_int, default=1, help="simulation processes for --physics (default 1)")
     p.add_argument("--split", choices=("train", "val", "test"), default="test")
+    p.add_argument(
+        "--reversed",
+        action="store_true",
+        help="number every rope from its other end first (do forecasts depend on which end is point 0?)",
+    )
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser(

@@ -134,3 +134,28 @@ def test_physics_forecasts_in_worker_processes_equal_the_serial_ones_and_count_e
     assert counted == [(1, 2), (2, 2)] and unstable == 0 and seconds > 0
     np.testing.assert_array_equal(pooled, serial)
     assert serial.shape == (2, 2, 10, 3) and np.linalg.norm(serial[0, 0, 4] - serial[1, 0, 4]) > 0.05
+
+
+def test_evaluate_reversed_numbers_every_rope_from_its_other_end(long_dataset_dir, tmp_path):
+    """The same rollouts on the renumbered ropes: the "no change" reference recomputed from
+    reverse_chain's ropes, and the report says which way round it was read."""
+    import torch
+
+    from ropedreamer_core.evaluation.report import evaluate
+    from ropedreamer_core.models.frames import reverse_chain
+
+    write_checkpoint(tmp_path / "best.pt", long_dataset_dir)
+    reports = {
+        way: evaluate(long_dataset_dir, [str(tmp_path / "best.pt")], tmp_path / way, reversed_=way == "reversed")
+        for way in ("forward", "reversed")
+    }
+    states, actions = load_dataset(long_dataset_dir).subset("test")
+    turned, _ = reverse_chain(torch.from_numpy(states), torch.from_numpy(actions), torch.ones(len(states), dtype=bool))
+    turned = turned.numpy()
+    still = {way: r["reference"]["no change (last observed state)"]["rmse_mm_mean"] for way, r in reports.items()}
+    assert np.allclose(still["reversed"], rmse_mm(turned[0, 4], turned[0, 5:55]), atol=2e-3)
+    assert not np.allclose(still["reversed"], still["forward"], atol=2e-3)  # point 0 moves unlike point L-1's end
+    assert reports["reversed"]["reversed"] and not reports["forward"]["reversed"]
+    assert "every rope numbered from its other end" in (tmp_path / "reversed" / "report.md").read_text()
+    forward, backward = (next(iter(r["models"].values()))["rmse_mm_mean"] for r in reports.values())
+    assert forward != backward  # an untrained model is not indifferent to the numbering

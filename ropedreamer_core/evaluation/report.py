@@ -32,6 +32,7 @@ from ropedreamer_core.evaluation.physics import physics_forecasts, scene_of
 from ropedreamer_core.models.bench import median_seconds
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.models.forecaster import Forecaster
+from ropedreamer_core.models.frames import reverse_chain
 from ropedreamer_core.models.registry import FAMILIES, family_of, parameter_count
 
 TABLE_STEPS = (1, 10, 30, 50)
@@ -72,23 +73,30 @@ def evaluate(
     physics: bool = False,
     workers: int = 1,
     physics_progress: Callable[[int, int], None] | None = None,
+    reversed_: bool = False,
 ) -> dict:
     """Evaluate every checkpoint on the same rollouts; writes ``report.json``, ``report.md`` and
     the figures (:func:`write_figures`) and returns the report dict. With ``physics`` the
     rollouts are also re-simulated (:mod:`ropedreamer_core.evaluation.physics`, ``workers``
-    processes) as a reference row; ``physics_progress(done, total)`` counts its rollouts."""
+    processes) as a reference row; ``physics_progress(done, total)`` counts its rollouts. With
+    ``reversed_`` every rope is numbered from its other end first (:func:`reverse_chain`): the
+    same rollouts, to check that forecasts do not depend on which end a rope's point 0 is."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dataset = load_dataset(data_dir)
     states, actions = dataset.subset(split)
     if len(states) == 0:
         raise ValueError(f"{data_dir} has no {split} trajectories")
+    if reversed_:
+        every = torch.ones(len(states), dtype=torch.bool)
+        states, actions = (a.numpy() for a in reverse_chain(torch.from_numpy(states), torch.from_numpy(actions), every))
     starts = rollout_starts(len(states), states.shape[1], WARMUP, HORIZON, ROLLOUT_STRIDE, limit=max_rollouts)
     truth = states[starts[:, :1], starts[:, 1:2] + WARMUP + np.arange(HORIZON)]  # (R, H, L, 3)
     crossing = has_crossing(truth)  # (R, H)
     report = {
         "data": str(data_dir),
         "split": split,
+        "reversed": reversed_,
         "rollouts": int(len(starts)),
         "rollouts_requested": max_rollouts,
         "warmup": WARMUP,
@@ -157,9 +165,7 @@ def write_figures(
     )
 
     models = report["models"]
-    title = (
-        f"{report['split']} split of {report['data']}: {report['rollouts']} rollouts, {report['warmup']} warm-up steps"
-    )
+    title = f"{_split_words(report)}: {report['rollouts']} rollouts, {report['warmup']} warm-up steps"
     curves = {k: rmse_mm(v, truth) for k, v in forecasts.items()}
     plot_rmse_per_step(curves, out / "rmse_per_step.png", title=title)
     families = {k: v["family"] for k, v in models.items()}
@@ -185,6 +191,11 @@ def write_figures(
     plot_forecast_overlay(truth[shown], firsts, [20], out / "overlay_t20.png", title=f"rollout {shown}")
 
 
+def _split_words(report: dict) -> str:
+    words = f"{report['split']} split of {report['data']}"
+    return words + ", every rope numbered from its other end" if report.get("reversed") else words
+
+
 def markdown_table(report: dict) -> str:
     """The report as a Markdown table: RMSE mean +- std and topology accuracy at TABLE_STEPS."""
     head = (
@@ -192,7 +203,7 @@ def markdown_table(report: dict) -> str:
     )
     head += " | " + " | ".join(f"topology on crossings t={s}" for s in CROSSING_STEPS)
     lines = [
-        f"{report['rollouts']} rollouts ({report['split']} split of {report['data']}), "
+        f"{report['rollouts']} rollouts ({_split_words(report)}), "
         f"{report['warmup']} warm-up steps; "
         f"{100 * report['true_states_with_crossings']:.0f}% of the true forecast states have crossings.",
         "",
