@@ -253,6 +253,7 @@ def test_a_rope_read_from_its_other_end_moves_as_the_reversal_augmentation_assum
     point, continued from the last link, is within 0.15 mm of the simulator's on the bent ropes."""
     import torch
 
+    from ropedreamer_core.kinematics import quat_x_axis
     from ropedreamer_core.models.frames import reverse_chain
     from ropedreamer_core.sim.protocol import TrajectoryPlan
 
@@ -273,10 +274,8 @@ def test_a_rope_read_from_its_other_end_moves_as_the_reversal_augmentation_assum
         mean_distance = np.linalg.norm(states[0].numpy() - original, axis=-1).mean(-1)
         assert mean_distance[1] < 2.5e-3 and mean_distance.max() < 3e-3
     # the end point a reversed window starts from, on the bent rope the last trajectory left
-    w, x, y, z = sim.orientations()[-1]
-    end = sim.points()[-1] + sim.scene.link_length_m * np.array(
-        [1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)]
-    )
+    last_axis = quat_x_axis(torch.from_numpy(sim.orientations()[-1])).numpy()
+    end = sim.points()[-1] + sim.scene.link_length_m * last_axis
     points = sim.points()
     assert np.abs(points[:, 2] - points[0, 2]).max() > 0.02  # lifted and bent, not straight
     assert np.linalg.norm(2 * points[-1] - points[-2] - end) < 1.5e-4
