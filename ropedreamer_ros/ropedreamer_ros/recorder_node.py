@@ -2,7 +2,8 @@
 
 Subscribes every topic of :data:`ropedreamer_core.interfaces.RECORDED` under the node's namespace
 (``/rope/...`` by default; ``-r __ns:=/r1`` records ``/r1/rope/...``) and stores the messages
-as received (serialized), under their resolved names. Parameter ``output_dir``: the bag
+as received (serialized), under their resolved names; the latched ones (``rope/held_segment``,
+``rope/goal``) from latched and from plain publishers alike. Parameter ``output_dir``: the bag
 directory to create (default ``rope_<date>_<time>`` in the working directory). Every
 ``flush_period_s`` the bag is flushed (:meth:`BagWriter.flush`): killed with ``kill -9`` it
 opens, with rosbags' AnyReader and the ``mcap`` library, holding everything received up to its
@@ -20,7 +21,7 @@ from ropedreamer_core import interfaces
 from ropedreamer_core.bags.writer import BagWriter, qos_profile
 from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, run
-from ropedreamer_ros.topics import qos_of
+from ropedreamer_ros.topics import qos_of, subscribe_latched
 
 QOS_DEPTH = 1000
 PARAMS = [
@@ -50,12 +51,13 @@ class RecorderNode(Node):
             )
         except (FileExistsError, OSError) as error:
             raise StartupError(f"cannot create the bag: {error}") from None
-        for topic in interfaces.RECORDED:
-            qos = qos_of(topic, depth=topic.depth if topic.latched else QOS_DEPTH)
-            self.create_subscription(
-                message_class(topic.type_name), topic.name, self._writer_for(names[topic]), qos, raw=True
-            )
         self.create_timer(p["flush_period_s"], self.bag.flush)
+        for topic in interfaces.RECORDED:  # the last one is the recorder's readiness (ropedreamer_ros.readiness)
+            kind, write = message_class(topic.type_name), self._writer_for(names[topic])
+            if topic.latched:  # from latched and plain publishers alike
+                subscribe_latched(self, kind, topic, write, raw=True)
+            else:
+                self.create_subscription(kind, topic.name, write, qos_of(topic, depth=QOS_DEPTH), raw=True)
         self.get_logger().info(f"recording {', '.join(names.values())} into {output}")
 
     def _writer_for(self, topic: str):

@@ -1,28 +1,61 @@
 """ROS 2 test fixtures: a colcon build of ropedreamer_ros and node processes started from its
-install tree (what ``ros2 run`` runs), on loopback with a test-unique domain id."""
+install tree (what ``ros2 run`` runs), on loopback, each test in a DDS domain of its own.
+
+Why a domain per test: a node ended with ``kill -9`` leaves its participant in the other
+processes' graph until its discovery lease runs out (seconds), so a later test in the same
+domain would count the dead node's subscriptions as live ones and start publishing before its
+own nodes had matched. The domain id is held by an ``flock`` on a file in the temporary
+directory for the test's duration, so suites that run side by side on one machine (two clones,
+CI beside a developer's run) never share one either."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-DOMAIN_ID = str(20 + os.getpid() % 80)
+DOMAINS = range(30, 230)
+"""DDS domain ids the tests take (Fast DDS's UDP ports allow 0-232; 0-29 are left to people)."""
 
 
-@pytest.fixture(scope="session", autouse=True)
+def _lock_free_domain(start: int) -> tuple[int, object]:
+    """Hold the first domain id from ``start`` (wrapping in :data:`DOMAINS`) no other test holds."""
+    for offset in range(len(DOMAINS)):
+        domain = DOMAINS[(start + offset) % len(DOMAINS)]
+        handle = open(Path(tempfile.gettempdir()) / f"ropedreamer-ros-domain-{domain}.lock", "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        return domain, handle
+    raise RuntimeError(f"every test domain {DOMAINS.start}-{DOMAINS.stop - 1} is in use")
+
+
+_tests_started = 0
+NODE_NAMES = {"sim": "rope_sim", "predictor": "rope_predictor", "recorder": "rope_recorder", "planner": "rope_planner"}
+
+
+@pytest.fixture(autouse=True)
 def ros_environment():
-    """Every ROS participant of the session (this process and the nodes) stays on loopback."""
+    """Every ROS participant of the test (this process and the nodes) stays on loopback, in a
+    domain of the test's own (see the module docstring)."""
+    global _tests_started
     saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")}
+    domain, lock = _lock_free_domain(os.getpid() * 7 + _tests_started)
+    _tests_started += 1
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_DOMAIN_ID"] = DOMAIN_ID
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
     yield
+    lock.close()  # releases the flock
     for key, value in saved.items():
         if value is None:
             os.environ.pop(key, None)
@@ -54,6 +87,8 @@ def ros_install(tmp_path_factory) -> Path:
         timeout=300,
     )
     assert result.returncode == 0, result.stdout + result.stderr
+    # this process imports ropedreamer_ros (readiness) from the install tree too, as the nodes do
+    sys.path.insert(0, str(next((base / "install" / "ropedreamer_ros" / "lib").glob("python3*/site-packages"))))
     return base / "install"
 
 
@@ -69,6 +104,7 @@ class NodeProcess:
         for name, value in params.items():
             args += ["-p", f"{name}:={value}"]
         args += list(ros_args)
+        self.node_name = NODE_NAMES[executable]
         self.log_path = log_dir / f"{executable}-{len(list(log_dir.glob(executable + '-*.log')))}.log"
         self._log = open(self.log_path, "w")
         self.process = subprocess.Popen(args, env=env, cwd=log_dir, stdout=self._log, stderr=subprocess.STDOUT)
@@ -86,6 +122,22 @@ class NodeProcess:
             if time.monotonic() > deadline:
                 raise AssertionError(f"{text!r} not logged within {timeout_s} s:\n{self.log()}")
             time.sleep(0.1)
+
+    def wait_ready(self, timeout_s: float = 60.0, namespace: str = "/") -> None:
+        """Until the node serves, as the ROS graph shows it (``ropedreamer_ros.readiness``)."""
+        import rclpy
+        from ropedreamer_ros.readiness import wait_until_ready
+
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        observer = rclpy.create_node(f"ready_probe_{os.getpid()}", context=context)
+        try:
+            wait_until_ready(observer, self.node_name, timeout_s, namespace, self.process)
+        except RuntimeError as error:
+            raise AssertionError(f"{error}:\n{self.log()}") from None
+        finally:
+            observer.destroy_node()
+            context.try_shutdown()
 
     def stop(self, sig: int = signal.SIGINT, timeout_s: float = 15.0) -> int:
         if self.process.poll() is None:

@@ -3,8 +3,11 @@ segment, plan limits, the reset service, staleness, clean shutdown mid-plan, DEL
 
 from __future__ import annotations
 
+import contextlib
 import re
 import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -57,6 +60,18 @@ def _executed_labels(probe) -> list[str]:
         probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
     )
     return labels
+
+
+@contextlib.contextmanager
+def _busy_cores(count: int):
+    """``count`` processes that spin a core each while the block runs (ended by their ids after it)."""
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+    try:
+        yield
+    finally:
+        for spinner in spinners:
+            spinner.kill()
+            spinner.wait()
 
 
 def _exit_line(node) -> str:
@@ -278,17 +293,18 @@ def test_a_bag_killed_with_sigkill_opens_with_what_arrived_until_a_second_before
 
     bag = tmp_path / "bag"
     recorder = start_node("recorder", output_dir=str(bag), flush_period_s=0.5)
-    recorder.wait_for_log("recording")
+    recorder.wait_ready()
     probe = Probe(ros_context)
-    probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the recorder's
+    probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the recorder's, matched
     sent = 0
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline:  # 3 s at ~50 Hz, message i stamped i s
-        probe.fake_states.publish(encode_pose_array(ROPE, stamp=Stamp(sent, 0)))
-        sent += 1
-        probe.spin_until(lambda: True)
-        time.sleep(0.02)
-    time.sleep(1.2)  # more than two flush periods with nothing new
+    with _busy_cores(2):  # what broke it: a loaded machine (a full suite on a slow day)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:  # 3 s at ~50 Hz, message i stamped i s
+            probe.fake_states.publish(encode_pose_array(ROPE, stamp=Stamp(sent, 0)))
+            sent += 1
+            probe.spin_until(lambda: True)
+            time.sleep(0.02)
+        time.sleep(1.2)  # more than two flush periods with nothing new
     recorder.process.send_signal(signal.SIGKILL)
     recorder.process.wait(timeout=10)
     with AnyReader([bag]) as reader:
@@ -312,13 +328,18 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
     bag = tmp_path / "bag"
     recorder = start_node("recorder", output_dir=str(bag))
     sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, state_rate_hz=5.0)
-    predictor = start_node("predictor", checkpoint=str(checkpoint))
-    recorder.wait_for_log("recording")
+    # a horizon as long as the plan: however many rows run before the preemption (that depends on
+    # the machine's load), the preempted plan's forecast covers them
+    predictor = start_node("predictor", checkpoint=str(checkpoint), horizon=300)
+    recorder.wait_ready()
     predictor.wait_for_log("first rope state received")
     probe = Probe(ros_context)
     labels = _executed_labels(probe)
     probe.wait_for_subscribers("/rope/action", 3)
-    time.sleep(1.0)  # the recorder must hear every publisher
+    probe.spin_until(
+        lambda: probe.node.count_publishers("/rope/executed_action") >= 2, what="the sim's executed actions"
+    )
+    time.sleep(1.0)  # the recorder and the probe must have matched every publisher
     heading = 2.4 * np.arange(300)
     long_plan = np.column_stack([np.full(300, 3.0), 0.02 * np.cos(heading), 0.02 * np.sin(heading)])
     probe.plans.publish(probe.Float64MultiArray(data=long_plan.ravel().tolist()))
@@ -328,7 +349,7 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
     preempted = [line for line in sim.log().splitlines() if "preempted after" in line]
     assert len(preempted) == 1 and "of 300 actions" in preempted[0]
     steps_run = int(preempted[0].split("preempted after ")[1].split(" of")[0])
-    assert 5 <= steps_run < 50  # preempted within the forecast's 50 steps
+    assert 5 <= steps_run < 300
     probe.spin_until(lambda: len(labels) >= steps_run + 3, what="the short plan's steps")
     ids = [label.split(" plan ")[1].split(" step ")[0] for label in labels]
     assert len(set(ids)) == 2 and ids[-3:] == [ids[-1]] * 3
@@ -341,8 +362,9 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
         raise AssertionError(f"{error}\n--- predictor:\n{predictor.log()}\n--- recorder:\n{recorder.log()}") from None
     assert result["forecasts"] == 2 and result["scored"] == 2 and result["scored_preempted"] == 1
     assert result["scored_unverified"] == 0 and result["not_scored_plan_did_not_run"] == 0
-    assert result["scored_per_step"][:3] == [2, 2, 2] and result["scored_per_step"][3] == 1  # 50-step horizon
-    assert any(f"ran {steps_run} of its 50 steps" in note for note in result["notes"])
+    assert result["scored_per_step"][:3] == [2, 2, 2]  # both plans' first three steps
+    assert result["scored_per_step"][3:steps_run] == [1] * (steps_run - 3)  # the preempted plan's own steps
+    assert any(f"ran {steps_run} of its 300 steps" in note for note in result["notes"])
 
 
 def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_counted(

@@ -101,7 +101,21 @@ class Probe:
         self.plans.publish(self.Float64MultiArray(data=[float(v) for v in values]))
 
     def wait_for_subscribers(self, topic: str, count: int) -> None:
-        self.spin_until(lambda: self.node.count_subscribers(topic) >= count, what=f"{count} subscribers on {topic}")
+        """Until ``count`` subscriptions on ``topic`` are in the graph and, where the probe publishes
+        on it, matched with its publisher (the graph can show a reader before the writer matched it,
+        and samples published in between are lost)."""
+        publishers = {
+            "/rope/action": self.plans,
+            "/rope/state": self.fake_states,
+            "/rope/executed_action": self.fake_executed,
+        }
+        publisher = publishers.get(topic)
+
+        def ready() -> bool:
+            matched = publisher is None or publisher.get_subscription_count() >= count
+            return matched and self.node.count_subscribers(topic) >= count
+
+        self.spin_until(ready, what=f"{count} subscribers on {topic}")
 
 
 def assert_rope_like(positions: np.ndarray) -> None:
