@@ -134,18 +134,18 @@ BUGS = (
     ),
     Bug(
         "predictor: executed actions not checked",
-        "ropedreamer_ros/ropedreamer_ros/predictor_node.py",
+        "ropedreamer_core/runtime/forecast_scheduler.py",
         "parse_action_plan(executed.action, self.n_points, self.max_step_m, dims)",
         "pass",
-        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",),
+        ("tests/test_forecast_scheduler.py",),
     ),
     Bug(
         "predictor: a plan before any state is forecast",
-        "ropedreamer_ros/ropedreamer_ros/predictor_node.py",
+        "ropedreamer_core/runtime/forecast_scheduler.py",
         "if not self.history.ready:\n"
-        '            self.get_logger().warning("got a plan before any rope state: no forecast")',
-        'if False:\n            self.get_logger().warning("got a plan before any rope state: no forecast")',
-        ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",),
+        '            return [Note("warning", "got a plan before any rope state: no forecast")]',
+        'if False:\n            return [Note("warning", "got a plan before any rope state: no forecast")]',
+        ("tests/test_forecast_scheduler.py",),
     ),
     Bug(
         "sim: plans longer than max_step_m executed",
