@@ -20,17 +20,13 @@ one lifted before the action (a motion the shipped models never saw in training)
 ``rope/held_segment`` says so. When the physics becomes unstable the rope is reset the same way
 and the executed action is marked ``reset``.
 
-Plans run on a worker thread. With ``plan_policy`` ``preempt`` (the default, what model-
-predictive control wants) the newest plan wins: it replaces a plan still waiting, and a running
-plan stops after its current action; each preemption is logged. With ``queue`` plans run in
-arrival order; at most ``queue_depth`` wait, more are refused with a warning. Every executed
-action names its plan and row (``... plan <id> step <k>``, :func:`plans.plan_id`), so a bag
-shows which plans ran, from which state, and how far.
+Plans run on a worker thread as :mod:`ropedreamer_core.runtime.plan_executor` decides
+(``plan_policy`` ``preempt``: the newest plan wins, or ``queue``); what it does is logged. Every
+executed action names its plan and row (``... plan <id> step <k>``, :func:`plans.plan_id`).
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 
 import numpy as np
@@ -43,6 +39,7 @@ from std_srvs.srv import Trigger
 from ropedreamer_core import interfaces
 from ropedreamer_core.messages.codec import Stamp, decode_float64_multiarray, encode_executed_action, encode_pose_array
 from ropedreamer_core.plans import parse_action_plan, plan_id
+from ropedreamer_core.runtime.plan_executor import PlanExecutor, Refused, Report, Row
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator, SimulationUnstable
 from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, run, stamp_of
@@ -69,9 +66,10 @@ class SimNode(Node):
         p = declare(self, PARAMS, self._apply)
         self.regrasp, self.max_step_m, self.max_plan_actions = p["regrasp"], p["max_step_m"], p["max_plan_actions"]
         self.frame_id = p["frame_id"]
-        if p["plan_policy"] not in ("preempt", "queue"):
-            raise StartupError(f"bad parameter: plan_policy must be preempt or queue, got {p['plan_policy']!r}")
-        self.preempt = p["plan_policy"] == "preempt"
+        try:
+            self.plans = PlanExecutor(p["plan_policy"], p["queue_depth"])
+        except ValueError as error:
+            raise StartupError(f"bad parameter: {error}") from None
         try:
             self.sim = RopeSimulator(RopeSceneConfig(n_segments=p["segments"], link_length_m=p["link_length_m"]))
         except ValueError as error:
@@ -82,36 +80,29 @@ class SimNode(Node):
         if grasp >= p["segments"]:
             raise StartupError(f"grasp_segment {grasp} is not a segment of a {p['segments']}-segment rope")
         self.sim.grasp(grasp)
-        self.state_pub = self.create_publisher(PoseArray, interfaces.STATE.name, qos_of(interfaces.STATE))
-        self.latest_pub = self.create_publisher(
-            PoseArray, interfaces.LATEST_STATE.name, qos_of(interfaces.LATEST_STATE)
-        )
-        self.executed_pub = self.create_publisher(
-            Float64MultiArray, interfaces.EXECUTED_ACTION.name, qos_of(interfaces.EXECUTED_ACTION)
-        )
-        self.held_pub = self.create_publisher(Int32, interfaces.HELD_SEGMENT.name, qos_of(interfaces.HELD_SEGMENT))
+        publisher = lambda kind, topic: self.create_publisher(kind, topic.name, qos_of(topic))  # noqa: E731
+        self.state_pub = publisher(PoseArray, interfaces.STATE)
+        self.latest_pub = publisher(PoseArray, interfaces.LATEST_STATE)
+        self.executed_pub = publisher(Float64MultiArray, interfaces.EXECUTED_ACTION)
+        self.held_pub = publisher(Int32, interfaces.HELD_SEGMENT)
         self.create_subscription(
             Float64MultiArray, interfaces.ACTION.name, self.on_plan, qos_of(interfaces.ACTION), raw=True
         )
-        self.create_service(Trigger, interfaces.RESET_SERVICE, self.on_reset)
-        self.plans: queue.Queue = queue.Queue(maxsize=1 if self.preempt else p["queue_depth"])
-        self._arrived = 0  # plans accepted so far; a running plan is preempted when a later one arrives
         self._sim_lock = threading.Lock()  # the simulator: the worker's actions, resets
         self._lock = threading.Lock()  # the published state: never between an action and its state
-        self._stopping = threading.Event()
         self._state_stamp = stamp_of(self)
         self._state_bytes = self._encode_state(self._state_stamp)
-        self.executed = 0
         self._timer = self.create_timer(1.0 / p["state_rate_hz"], self.publish_state)
         self._worker = threading.Thread(target=self._execute_plans, name="rope-sim", daemon=True)
         self._worker.start()
         self.publish_state()
         self.latest_pub.publish(self._state_bytes)
-        self._publish_held()
+        self.held_pub.publish(Int32(data=int(self.sim.held_segment)))
         self.get_logger().info(
             f"rope of {p['segments']} segments ready, segment {grasp} held (rope/held_segment); "
             f"waiting for plans on {self.resolve_topic_name(interfaces.ACTION.name)}"
         )
+        self.create_service(Trigger, interfaces.RESET_SERVICE, self.on_reset)  # last: readiness.READY_ENDPOINT
 
     def _apply(self, name: str, value: object) -> None:
         """Make an accepted runtime parameter change take effect."""
@@ -125,8 +116,10 @@ class SimNode(Node):
         orientations = self.sim.orientations()[:, [1, 2, 3, 0]]  # (w, x, y, z) -> ROS (x, y, z, w)
         return encode_pose_array(self.sim.points(), orientations, stamp, self.frame_id)
 
-    def _publish_held(self) -> None:
-        self.held_pub.publish(Int32(data=int(self.sim.held_segment)))
+    def _report(self, *reports: Report) -> None:
+        """Log what the plan executor did with plans (a refused plan as a warning)."""
+        for report in reports:
+            (self.get_logger().warning if isinstance(report, Refused) else self.get_logger().info)(report.message)
 
     def publish_state(self) -> None:
         with self._lock:  # never between an executed action and the state it produced
@@ -135,43 +128,20 @@ class SimNode(Node):
     def on_plan(self, data: bytes) -> None:
         try:
             dims, values = decode_float64_multiarray(data)
+            held = None if self.regrasp else self.sim.held_segment
             plan = parse_action_plan(
-                values,
-                self.sim.scene.n_segments,
-                self.max_step_m,
-                dims,
-                max_actions=self.max_plan_actions,
-                held_segment=None if self.regrasp else self.sim.held_segment,
+                values, self.sim.scene.n_segments, self.max_step_m, dims, self.max_plan_actions, held
             )
         except ValueError as error:
             self.get_logger().warning(f"ignored a plan on {self.resolve_topic_name(interfaces.ACTION.name)}: {error}")
             return
-        identity = plan_id(dims, plan)
-        if self.preempt:
-            try:
-                _, waiting, _ = self.plans.get_nowait()
-                self.get_logger().info(f"plan {waiting} replaced before it started by plan {identity}")
-            except queue.Empty:
-                pass
-        self._arrived += 1
-        try:
-            self.plans.put_nowait((self._arrived, identity, plan))
-        except queue.Full:
-            self.get_logger().warning(
-                f"plan queue full ({self.plans.maxsize} waiting): refused plan {identity} of {len(plan)} actions"
-            )
+        self._report(*self.plans.submit(plan_id(dims, plan), plan))
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._arrived += 1  # the running plan stops after its current action
-        try:
-            _, waiting, _ = self.plans.get_nowait()
-            self.get_logger().info(f"plan {waiting} dropped by the reset before it started")
-        except queue.Empty:
-            pass
+        self._report(*self.plans.reset())  # drops the waiting plan; the running one stops after its current action
         with self._sim_lock:
             self._reset_rope(self.sim.held_segment)
-            with self._lock:
-                self._publish_step(np.array([self.sim.held_segment, 0.0, 0.0]), reset=True)
+            self._publish_step(np.array([self.sim.held_segment, 0.0, 0.0]), reset=True)
         response.success, response.message = True, f"rope reset, segment {self.sim.held_segment} held"
         self.get_logger().info(response.message)
         return response
@@ -181,55 +151,45 @@ class SimNode(Node):
         self.sim.grasp(int(segment))
 
     def _publish_step(self, action: np.ndarray, reset: bool, plan: str | None = None, step: int | None = None) -> None:
-        """Publish the executed action and the state it produced (both locks are held).
+        """Publish the executed action (row ``step`` of ``plan``) and the state it produced (sim lock held)."""
+        with self._lock:
+            source, stamp = self._state_stamp, stamp_of(self)
+            state = self._encode_state(stamp)
+            self._state_bytes, self._state_stamp = state, stamp
+            self.executed_pub.publish(encode_executed_action(action, source, stamp, reset, plan, step))
+            self.state_pub.publish(state)
+            self.latest_pub.publish(state)
 
-        ``plan`` and ``step`` name the plan and its row that the action was.
-        """
-        source, stamp = self._state_stamp, stamp_of(self)
-        state = self._encode_state(stamp)
-        self._state_bytes, self._state_stamp = state, stamp
-        self.executed_pub.publish(encode_executed_action(action, source, stamp, reset, plan, step))
-        self.state_pub.publish(state)
-        self.latest_pub.publish(state)
+    def _execute(self, row: Row) -> None:
+        """Apply ``row`` to the rope (reset when the physics fails) and publish what it did."""
+        with self._sim_lock:
+            held = self.sim.held_segment
+            reset = False
+            try:
+                self.sim.apply_action(row.segment, row.dx, row.dy)
+            except SimulationUnstable as error:
+                self.get_logger().error(f"simulation unstable, rope reset: {error}")
+                self._reset_rope(row.segment)
+                reset = True
+            self._publish_step(np.array([row.segment, row.dx, row.dy]), reset, row.plan, row.step)
+            if self.sim.held_segment != held:
+                self.held_pub.publish(Int32(data=int(self.sim.held_segment)))
 
     def _execute_plans(self) -> None:
+        """Execute the rows the plan executor hands out until it is closed (the worker thread)."""
         try:
-            while not self._stopping.is_set():
-                try:
-                    number, identity, plan = self.plans.get(timeout=0.1)
-                except queue.Empty:
-                    continue
-                for step, (segment, dx, dy) in enumerate(plan):
-                    if self._stopping.is_set():
-                        return
-                    if self.preempt and self._arrived > number:
-                        self.get_logger().info(f"plan {identity} preempted after {step} of {len(plan)} actions")
-                        break
-                    with self._sim_lock:
-                        held = self.sim.held_segment
-                        reset = False
-                        try:
-                            self.sim.apply_action(int(segment), float(dx), float(dy))
-                        except SimulationUnstable as error:
-                            self.get_logger().error(f"simulation unstable, rope reset: {error}")
-                            self._reset_rope(int(segment))
-                            reset = True
-                        with self._lock:
-                            self._publish_step(np.array([segment, dx, dy]), reset, identity, step)
-                        if self.sim.held_segment != held:
-                            self._publish_held()
-                    self.executed += 1
+            while (decision := self.plans.next_row()) is not None:
+                if isinstance(decision, Row):
+                    self._execute(decision)
                 else:
-                    self.get_logger().info(f"executed plan {identity} of {len(plan)} actions ({self.executed} in all)")
+                    self._report(decision)
         except Exception as error:
-            if rclpy.ok(context=self.context) and not self._stopping.is_set():
-                # the sim cannot go on executing plans: say so and end the node
+            if rclpy.ok(context=self.context) and not self.plans.closed:  # else shutting down: nothing to report
                 self.get_logger().fatal(f"plan execution failed: {type(error).__name__}: {error}")
-                self.context.try_shutdown()
-            # else shutting down (SIGINT / SIGTERM mid-plan): the context went first; nothing to report
+                self.context.try_shutdown()  # the sim cannot go on executing plans: end the node
 
     def close(self) -> None:
-        self._stopping.set()
+        self.plans.close()
         self._worker.join(timeout=5.0)
 
 
