@@ -2,14 +2,14 @@
 
 Subscribes to ``rope/state``, ``rope/executed_action`` (the observed window, paired as in the
 predictor), ``rope/held_segment`` and ``rope/goal`` (geometry_msgs/PoseArray, one pose per rope
-point, latched). For each goal it plans with the CEM planner of ``ropedreamer_core.planning``
-over a checkpoint's fast forecasts and publishes plans on ``rope/action``, labelled
-``plan G<goal>-<k>``: only the first action (``publish:=first``, the default: the sim executes
-it and the planner replans from the rope that follows) or the whole plan (``publish:=whole``: the
-planner replans from the rope its last row produced). It plans from the state the sim reports
-as the result of its plan's last executed row. A plan that stalls, with no row executed within
-``plan_timeout_s`` of its publication or of its previous row (the sim refused it, another plan
-replaced it, a reset dropped it), is reported, and the planner plans again from the newest rope.
+point; latched, plain publishers heard too). For each goal it plans with the CEM planner of
+``ropedreamer_core.planning`` over a checkpoint's fast forecasts and publishes plans on
+``rope/action``, labelled ``plan G<goal>-<k>``: only the first action (``publish:=first``, the
+default: the sim executes it and the planner replans from the rope that follows) or the whole
+plan (``publish:=whole``: the planner replans from the rope its last row produced). A plan with
+no row executed within ``plan_timeout_s`` of its publication or of its previous row (the sim
+refused it, another plan replaced it, a reset dropped it) is reported, and planned again from
+the newest rope, also when no message arrives (a clock tick checks it).
 
 It stops, and says why on ``rope/plan/status`` (std_msgs/String) and in the log, when the rope's
 RMSE to the goal is at most ``goal_tolerance_m`` ("reached"), when no plan is expected to bring
@@ -17,11 +17,18 @@ the rope closer ("stopped"), or after ``max_actions`` actions ("given up"). ``ro
 shows the goal (green) and the rope the current plan is expected to reach (orange). A goal with
 the wrong number of points, NaN or links of the wrong length is refused with a warning; the node
 keeps serving.
+
+The decisions are :class:`ropedreamer_core.runtime.goal_keeper.GoalKeeper`'s; this node decodes
+messages for it, runs the CEM decisions it asks for on one worker thread (the callbacks never
+run the model) and publishes what it decides.
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
+from typing import Callable
 
 import numpy as np
 import torch
@@ -31,8 +38,7 @@ from std_msgs.msg import Float64MultiArray, Int32, String
 from visualization_msgs.msg import MarkerArray
 
 from ropedreamer_core import interfaces
-from ropedreamer_core.evaluation.metrics import rmse_mm
-from ropedreamer_core.history import ObservationHistory
+from ropedreamer_core.interfaces import Topic
 from ropedreamer_core.messages.codec import (
     decode_executed_action,
     decode_pose_array,
@@ -41,9 +47,10 @@ from ropedreamer_core.messages.codec import (
 )
 from ropedreamer_core.planning.cem import CEMPlanner, PlannerConfig
 from ropedreamer_core.plans import check_rope_state
+from ropedreamer_core.runtime.goal_keeper import Decision, GoalKeeper, PlanRequest, PublishPlan, Status
 from ropedreamer_ros.parameters import Param, declare
 from ropedreamer_ros.runner import StartupError, load_node_checkpoint, run, stamp_of
-from ropedreamer_ros.topics import qos_of
+from ropedreamer_ros.topics import qos_of, subscribe_latched
 
 PARAMS = (
     Param("checkpoint", "", "a best.pt from `ropedreamer train`; empty: the shipped checkpoint"),
@@ -63,14 +70,16 @@ PARAMS = (
 )
 
 
+TICK_S = 0.1
+"""Period of the keeper's clock (how late a stalled plan may be noticed) [s]."""
+
+
 class PlannerNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_planner")
-        p = declare(self, PARAMS, lambda name, value: setattr(self, name, value))
-        self.goal_tolerance_m, self.max_actions, self.publish = p["goal_tolerance_m"], p["max_actions"], p["publish"]
-        self.plan_timeout_s = p["plan_timeout_s"]
+        p = declare(self, PARAMS, lambda name, value: setattr(self.keeper, name, value))  # the runtime ones
         self.link_tolerance, self.frame_id = p["link_tolerance"], p["frame_id"]
-        torch.set_num_threads(p["threads"])
+        torch.set_num_threads(p["threads"])  # the worker thread inherits it
         checkpoint, _ = load_node_checkpoint(p["checkpoint"])
         try:
             config = PlannerConfig(
@@ -85,15 +94,13 @@ class PlannerNode(Node):
         forecaster = checkpoint.forecaster("fast")
         self.n_points, self.link_length_m = forecaster.n_segments, forecaster.link_length_m
         self.planner = CEMPlanner(forecaster, config)  # compiles the batched fast path here
-        self.history = ObservationHistory(p["warmup"])
-        self.held_segment: int | None = None
-        self.goal: np.ndarray | None = None
-        self.goals = 0  # goals received (plan ids G<goal>-<k>)
-        self.used = 0  # actions of the current goal's plans the sim executed
-        self.sent = 0  # plans published for the current goal (plan ids G<goal>-<sent>)
-        # what the next decision waits for: (plan id, its last row, when it was published or its
-        # newest row executed, the stamp of the state its last row produced once it executed); None: nothing
-        self.awaiting: tuple[str, int, float, object] | None = None
+        self.keeper = GoalKeeper(
+            p["warmup"], p["goal_tolerance_m"], p["max_actions"], p["publish"], p["plan_timeout_s"]
+        )
+        self.lock = threading.Lock()  # the keeper is fed by the executor's callbacks and by the worker
+        self.closed = False
+        self.requests: queue.Queue[PlanRequest | None] = queue.Queue()  # at most one: the keeper waits for it
+        self.worker = threading.Thread(target=self._work, name="cem", daemon=True)
         i = interfaces
         self.action_pub = self.create_publisher(Float64MultiArray, i.ACTION.name, qos_of(i.ACTION))
         self.status_pub = self.create_publisher(String, i.PLAN_STATUS.name, qos_of(i.PLAN_STATUS))
@@ -102,37 +109,32 @@ class PlannerNode(Node):
         self.create_subscription(
             Float64MultiArray, i.EXECUTED_ACTION.name, self.on_executed, qos_of(i.EXECUTED_ACTION), raw=True
         )
-        self.create_subscription(Int32, i.HELD_SEGMENT.name, self.on_held_segment, qos_of(i.HELD_SEGMENT))
-        self.create_subscription(PoseArray, i.GOAL.name, self.on_goal, qos_of(i.GOAL), raw=True)
+        subscribe_latched(self, Int32, i.HELD_SEGMENT, lambda m: self._feed(self.keeper.on_held_segment, int(m.data)))
+        self.create_timer(TICK_S, lambda: self._feed(self.keeper.tick))
+        self.worker.start()
+        subscribe_latched(self, PoseArray, i.GOAL, self.on_goal, raw=True)  # last: the readiness endpoint
         self.get_logger().info(f"planning with {checkpoint.name} ({forecaster.description}): waiting for a goal")
 
-    def _status(self, text: str) -> None:
-        self.get_logger().info(text)
-        self.status_pub.publish(String(data=text))
-
-    def _rope(self, data: bytes, what: str) -> tuple[np.ndarray, object] | None:
+    def _rope(self, data: bytes, topic: Topic) -> tuple[np.ndarray, object] | None:
         """Return the checked rope points ``(L, 3)`` [m] of PoseArray bytes and their stamp (None, logged, if bad)."""
         try:
             message = decode_pose_array(data)
             positions = check_rope_state(message.positions, self.n_points, self.link_length_m, self.link_tolerance)
         except ValueError as error:
-            self.get_logger().warning(f"ignored a {what}: {error}")
+            what = "goal" if topic is interfaces.GOAL else "state"
+            self.get_logger().warning(f"ignored a {what} on {self.resolve_topic_name(topic.name)}: {error}")
             return None
         return positions, message.stamp
 
     def on_goal(self, data: bytes) -> None:
-        received = self._rope(data, f"goal on {self.resolve_topic_name(interfaces.GOAL.name)}")
-        if received is None:
-            return
-        goal = received[0]
-        self.goal, self.used, self.sent, self.awaiting = goal, 0, 0, None
-        self.goals += 1
-        self.planner.reset()
-        self._status(f"goal {self.goals} received")
-        self._decide()
+        received = self._rope(data, interfaces.GOAL)
+        if received is not None:
+            self._feed(self.keeper.on_goal, received[0])
 
-    def on_held_segment(self, message: Int32) -> None:
-        self.held_segment = int(message.data)
+    def on_state(self, data: bytes) -> None:
+        received = self._rope(data, interfaces.STATE)
+        if received is not None:
+            self._feed(self.keeper.on_state, *received)
 
     def on_executed(self, data: bytes) -> None:
         try:
@@ -140,84 +142,47 @@ class PlannerNode(Node):
         except ValueError as error:
             self.get_logger().warning(f"ignored an executed action: {error}")
             return
-        for note in self.history.add_action(executed):
-            self.get_logger().warning(note)
-        if self.awaiting is None:
-            return
-        identity, last_row, published, _ = self.awaiting
-        if executed.plan == identity:
-            self.used += 1
-            if executed.step == last_row:  # plan from the state this row produced (any, if it names none)
-                self.awaiting = None if executed.result is None else (identity, last_row, published, executed.result)
-                self._arrived(self.history.window().stamp if self.history.ready else None)
-            else:  # the timeout counts from its newest row
-                self.awaiting = (identity, last_row, time.monotonic(), None)
-        elif executed.reset:
-            self._status(f"plan {identity} dropped by a reset of the rope: planning again")
-            self.awaiting = None
+        self._feed(self.keeper.on_executed, executed)
 
-    def on_state(self, data: bytes) -> None:
-        received = self._rope(data, f"state on {self.resolve_topic_name(interfaces.STATE.name)}")
-        if received is None:
-            return
-        rope, stamp = received
-        for note in self.history.add_state(rope, stamp):
-            self.get_logger().warning(note)
-        self._arrived(stamp)
+    def _work(self) -> None:
+        """Run each CEM decision the keeper asks for and hand it the outcome (the worker thread)."""
+        while (request := self.requests.get()) is not None:
+            if request.reset:
+                self.planner.reset()
+            try:
+                outcome = self.planner.plan(
+                    request.states, request.actions, request.goal, request.held_segment, max_actions=request.max_actions
+                )
+            except Exception as error:  # ValueError: the model failed on this rope; the goal stops, the node serves
+                if not isinstance(error, ValueError):
+                    self.get_logger().error(f"planning failed: {error!r}")
+                outcome = error
+            self._feed(self.keeper.planned, outcome)
 
-    def _arrived(self, stamp) -> None:
-        """Decide, now that the state with ``stamp`` is the window's newest (it may be the awaited one)."""
-        if self.awaiting is not None and self.awaiting[3] is not None and self.awaiting[3] == stamp:
-            self.awaiting = None
-        self._decide()
-
-    def _decide(self) -> None:
-        """Plan and publish the next action, unless there is nothing to do yet."""
-        if self.goal is None or not self.history.ready or self.held_segment is None:
-            return
-        if self.awaiting is not None:
-            identity, _, published, _ = self.awaiting
-            if time.monotonic() - published < self.plan_timeout_s:
+    def _feed(self, event: Callable[..., list[Decision]], *args) -> None:
+        """Hand ``event(*args, now)`` to the keeper and carry out its decisions."""
+        with self.lock:
+            if self.closed:
                 return
-            self._status(f"plan {identity}: no row executed for {self.plan_timeout_s:g} s: planning again")
-            self.awaiting = None
-        window = self.history.window()
-        error_mm = float(rmse_mm(window.states[-1], self.goal))
-        if error_mm <= 1e3 * self.goal_tolerance_m:
-            return self._finish(f"goal {self.goals} reached: RMSE {error_mm:.1f} mm after {self.used} actions")
-        if self.used >= self.max_actions:
-            return self._finish(
-                f"goal {self.goals} given up after {self.used} actions (max_actions), RMSE {error_mm:.1f} mm"
-            )
-        if self.publish == "whole":
-            self.planner.reset()  # the warm start assumes one executed action since the last plan
-        try:
-            plan = self.planner.plan(
-                window.states, window.actions, self.goal, self.held_segment, max_actions=self.max_actions - self.used
-            )
-        except ValueError as error:  # the model failed on this rope
-            return self._finish(f"goal {self.goals} stopped: {error}")
-        if plan.stop:
-            return self._finish(
-                f"goal {self.goals} stopped: no plan is expected to bring the rope closer (RMSE {error_mm:.1f} mm "
-                f"after {self.used} actions)"
-            )
-        identity = f"G{self.goals}-{self.sent}"
-        self.sent += 1
-        rows = plan.actions[:1] if self.publish == "first" else plan.actions[: self.max_actions - self.used]
-        self.awaiting = (identity, len(rows) - 1, time.monotonic(), None)
-        self.action_pub.publish(encode_action_plan(rows, f"plan {identity}"))
-        self.marker_pub.publish(
-            encode_plan_markers(self.goal, plan.predicted[plan.best_step], stamp_of(self), self.frame_id)
-        )
-        self._status(
-            f"planning: plan {identity}, RMSE now {error_mm:.1f} mm, expected {1e3 * plan.cost:.1f} mm mean point "
-            f"distance after {plan.best_step + 1} actions ({plan.iterations} rounds, {1e3 * plan.seconds:.0f} ms)"
-        )
+            for decision in event(*args, time.monotonic()):
+                if isinstance(decision, PlanRequest):
+                    self.requests.put(decision)
+                elif isinstance(decision, PublishPlan):
+                    self.action_pub.publish(encode_action_plan(decision.rows, f"plan {decision.plan_id}"))
+                    markers = encode_plan_markers(decision.goal, decision.expected, stamp_of(self), self.frame_id)
+                    self.marker_pub.publish(markers)
+                elif isinstance(decision, Status):
+                    self.get_logger().info(decision.text)
+                    self.status_pub.publish(String(data=decision.text))
+                else:  # a Note: what the history could not pair
+                    self.get_logger().warning(decision.text)
 
-    def _finish(self, text: str) -> None:
-        self.goal = None
-        self._status(text)
+    def close(self) -> None:
+        """Stop the worker (after the decision it runs, whose outcome is dropped)."""
+        with self.lock:
+            self.closed = True
+        self.requests.put(None)
+        self.worker.join(timeout=10.0)
 
 
 def main() -> None:

@@ -110,6 +110,44 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
     probe.node.destroy_node()  # its latched goal must not reach the next test's planner
 
 
+def test_a_goal_from_a_plain_publisher_is_heard_and_reached(start_node, ros_context):
+    """A goal from a default-QoS publisher (a first script, ``ros2 topic pub``: volatile, which a
+    transient-local subscription alone never matches) is planned for as a latched one is."""
+    from geometry_msgs.msg import PoseArray
+    from std_msgs.msg import String
+
+    _, goal = _goal()
+    sim = start_node("sim", grasp_segment=HELD, state_rate_hz=1.0)
+    planner = start_node(
+        "planner", samples=64, horizon=4, iterations=2, time_budget_s=1.0, max_actions=8, goal_tolerance_m=0.01
+    )
+    sim.wait_ready()
+    planner.wait_ready(timeout_s=120)
+    probe = Probe(ros_context)
+    statuses: list[str] = []
+    probe.node.create_subscription(String, "/rope/plan/status", lambda m: statuses.append(m.data), 10)
+    plans: list[str] = []
+    probe.node.create_subscription(
+        probe.Float64MultiArray, "/rope/action", lambda m: plans.append(m.layout.dim[0].label), 10
+    )
+    goals = probe.node.create_publisher(PoseArray, "/rope/goal", 10)  # default QoS: volatile
+    probe.spin_until(lambda: goals.get_subscription_count() >= 1, what="the planner matching a plain goal publisher")
+    for topic, count in (("/rope/action", 2), ("/rope/plan/status", 1)):  # the planner's (and the probe's own)
+        probe.spin_until(lambda: probe.node.count_publishers(topic) >= count, what=f"the planner's {topic}")
+    probe.spin_until(lambda: len(probe.states) > 0, what="a state from the sim")
+
+    goals.publish(encode_pose_array(goal))
+    probe.spin_until(lambda: any(re.match(r"goal 1 (reached|stopped|given up)", s) for s in statuses), 180, "the end")
+    assert statuses[0] == "goal 1 received" and "goal 2 received" not in statuses
+    assert plans and plans == [f"plan G1-{k}" for k in range(len(plans))]  # one goal, its plans in order
+    probe.states.clear()
+    probe.spin_until(lambda: len(probe.states) > 0, what="the rope after the end")
+    final_mm = float(rmse_mm(probe.states[-1].positions, goal))
+    assert final_mm < 30, (final_mm, statuses)
+    assert planner.stop() == 0 and sim.stop() == 0
+    probe.node.destroy_node()
+
+
 def test_a_plan_nothing_comes_of_is_reported_and_planned_again(start_node, ros_context):
     """No sim executes the plan (a refused or replaced plan looks the same): after plan_timeout_s
     the planner says so and plans again, instead of waiting for ever."""
