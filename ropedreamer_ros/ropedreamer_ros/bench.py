@@ -35,14 +35,16 @@ from pathlib import Path
 import numpy as np
 
 from ropedreamer_core import interfaces
-from ropedreamer_ros.processes import start_installed_node, wait_for_log
+from ropedreamer_ros.processes import start_installed_node
+from ropedreamer_ros.readiness import wait_until_ready
 
 
-def _wait_for(log: Path, text: str, process: subprocess.Popen, timeout_s: float = 60.0) -> None:
+def _wait_ready(node, name: str, process: subprocess.Popen, log: Path, timeout_s: float = 120.0) -> None:
+    """Until the node ``name`` serves, as the ROS graph shows it (exits the bench if it does not)."""
     try:
-        wait_for_log(process, log, text, timeout_s)
+        wait_until_ready(node, name, timeout_s, process=process)
     except RuntimeError as error:
-        raise SystemExit(f"bench: node did not start: {error}") from None
+        raise SystemExit(f"bench: node did not start: {error} (see {log})") from None
 
 
 def _percentiles(latencies_ms: list[float]) -> str:
@@ -103,7 +105,7 @@ def main() -> None:
     load_answered: dict[str, float] = {}
     load_started: dict[str, float] = {}  # when the sim's first executed row of each plan arrived
     try:
-        _wait_for(work / "predictor.log", "ready for ropes", predictor)
+        _wait_ready(node, "rope_predictor", predictor, work / "predictor.log")
         received: list[float] = []
         node.create_subscription(
             MultiDOFJointTrajectory,
@@ -163,12 +165,12 @@ def main() -> None:
                 )
 
         wait_for_subscribers(1)
-        while "first rope state" not in (work / "predictor.log").read_text():
-            state_pub.publish(encode_pose_array(rope))
-            rclpy.spin_once(node, timeout_sec=0.1)
+        while state_pub.get_subscription_count() < 1:  # matched: the reliable state below arrives
+            rclpy.spin_once(node, timeout_sec=0.05)
+        state_pub.publish(encode_pose_array(rope))
         measure_latency("recorder and markers off")
         recorder = start_installed_node("recorder", {"output_dir": str(work / "bag")}, work / "recorder.log")
-        _wait_for(work / "recorder.log", "recording", recorder)
+        _wait_ready(node, "rope_recorder", recorder, work / "recorder.log")
         node.create_subscription(MarkerArray, interfaces.FORECAST_MARKERS.name, lambda b: None, 10, raw=True)
         wait_for_subscribers(2)
         time.sleep(1.0)  # the predictor sees the marker subscriber
@@ -190,7 +192,7 @@ def main() -> None:
         sim = start_installed_node(
             "sim", {"segments": config.n_segments, "grasp_segment": held, "state_rate_hz": 5.0}, work / "sim.log"
         )
-        _wait_for(work / "sim.log", "waiting for plans", sim)
+        _wait_ready(node, "rope_sim", sim, work / "sim.log")
         while node.count_subscribers(interfaces.ACTION.name) < 3:
             rclpy.spin_once(node, timeout_sec=0.05)
         settle = time.monotonic() + 2.0  # the predictor takes the sim's rope into its history

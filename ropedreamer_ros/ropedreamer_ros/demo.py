@@ -22,7 +22,8 @@ from typing import Callable
 import numpy as np
 
 from ropedreamer_core import interfaces
-from ropedreamer_ros.processes import start_installed_node, wait_for_log
+from ropedreamer_ros.processes import start_installed_node
+from ropedreamer_ros.readiness import wait_until_ready
 
 WARMUP, HORIZON = 5, 50
 
@@ -48,12 +49,15 @@ def start_node(executable: str, params: dict, out: Path) -> tuple[subprocess.Pop
     return start_installed_node(executable, params, log), log
 
 
-def wait_log(process: subprocess.Popen, log: Path, text: str, timeout_s: float = 120.0) -> None:
-    """Wait until ``text`` is in the node's log (:class:`DemoError` if it exits or times out)."""
+def wait_ready(probe, name: str, node: tuple[subprocess.Popen, Path], timeout_s: float = 120.0) -> None:
+    """Wait until the node ``name`` serves, as the ROS graph shows it to ``probe``.
+
+    :class:`DemoError`, naming its log, if it exits or times out.
+    """
     try:
-        wait_for_log(process, log, text, timeout_s)
+        wait_until_ready(probe, name, timeout_s, process=node[0])
     except RuntimeError as error:
-        raise DemoError(str(error)) from None
+        raise DemoError(f"{error} (see {node[1]})") from None
 
 
 def stop_nodes(nodes: dict[str, tuple[subprocess.Popen, Path]]) -> dict[str, int | str]:
@@ -127,7 +131,10 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
     probe.create_subscription(
         Float64MultiArray, interfaces.EXECUTED_ACTION.name, lambda m: executed.append(list(m.data)), 100
     )
-    probe.create_subscription(PoseArray, interfaces.STATE.name, lambda b: None, 10, raw=True)
+    states: list[float] = []
+    probe.create_subscription(
+        PoseArray, interfaces.STATE.name, lambda b: states.append(time.perf_counter()), 10, raw=True
+    )
     plans = probe.create_publisher(Float64MultiArray, interfaces.ACTION.name, 10)
 
     def send(n: int) -> tuple[np.ndarray, float]:
@@ -139,9 +146,8 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
 
     start = time.perf_counter()
     try:
-        wait_log(*nodes["recorder"], "recording")
-        wait_log(*nodes["sim"], "waiting for plans")
-        wait_log(*nodes["predictor"], "first rope state received")
+        for name in ("recorder", "sim", "predictor"):
+            wait_ready(probe, f"rope_{name}", nodes[name])
         spin_until(
             probe,
             lambda: probe.count_subscribers(interfaces.ACTION.name) >= 3,
@@ -149,6 +155,9 @@ def run_demo(checkpoint: str, out: Path, seed: int) -> dict:
         )
         settle = time.monotonic() + 2.0  # let every node discover every other (the recorder must see all publishers)
         spin_until(probe, lambda: time.monotonic() > settle, "discovery")
+        # states the sim published after every node had matched: the predictor has its first one
+        ready_at = time.perf_counter()
+        spin_until(probe, lambda: sum(t > ready_at for t in states) >= 2, "rope states from the sim")
         print(f"[2/5] {WARMUP} warm-up actions, then a plan of {HORIZON} actions on segment {grasp} ...", flush=True)
         send(WARMUP)
         spin_until(probe, lambda: len(executed) >= WARMUP and len(forecasts) >= 1, "the warm-up actions")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ropedreamer_core import interfaces
-from ropedreamer_ros.demo import DemoError, check_stopped, demo_main, spin_until, start_node, stop_nodes, wait_log
+from ropedreamer_ros.demo import DemoError, check_stopped, demo_main, spin_until, start_node, stop_nodes, wait_ready
 
 
 def make_goal(k: int, seed: int, n_segments: int) -> tuple[int, np.ndarray, np.ndarray]:
@@ -69,9 +69,8 @@ def run_demo(checkpoint: str, out: Path, k: int, seed: int) -> dict:
     begin = time.perf_counter()
 
     try:
-        wait_log(*nodes["recorder"], "recording")
-        wait_log(*nodes["sim"], "waiting for plans")
-        wait_log(*nodes["planner"], "waiting for a goal", timeout_s=180.0)
+        for name in ("recorder", "sim", "planner"):
+            wait_ready(probe, f"rope_{name}", nodes[name], timeout_s=180.0)
         spin_until(probe, lambda: probe.count_subscribers(interfaces.GOAL.name) >= 2, "the planner and recorder")
         print("[2/4] goal published; the planner replans after every action ...", flush=True)
         goals.publish(encode_pose_array(goal))
