@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from ropedreamer_core.data import generate as generate_module
+from ropedreamer_core.data import shards as shards_module
 from ropedreamer_core.data.dataset import load_dataset
 from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
 from ropedreamer_core.sim import RopeSceneConfig, SimulationUnstable
@@ -78,7 +78,7 @@ def test_changed_settings_do_not_mix_into_an_existing_directory(tmp_path):
 
 
 def test_unstable_trajectory_is_discarded_logged_and_regenerated(tmp_path, monkeypatch, reference_dataset):
-    real = generate_module.run_trajectory
+    real = shards_module.run_trajectory
     calls = []
 
     def explode_first(sim, plan):
@@ -87,7 +87,7 @@ def test_unstable_trajectory_is_discarded_logged_and_regenerated(tmp_path, monke
             raise SimulationUnstable("test explosion")
         return real(sim, plan)
 
-    monkeypatch.setattr(generate_module, "run_trajectory", explode_first)
+    monkeypatch.setattr(shards_module, "run_trajectory", explode_first)
     manifest = generate_dataset(dataclasses.replace(SMALL, n_trajectories=1), tmp_path)
     assert manifest["discarded"] == [{"trajectory": 0, "attempt": 0, "reason": "test explosion"}]
     regenerated = load_dataset(tmp_path)
@@ -103,9 +103,9 @@ def test_manifest_is_plain_json(reference_dataset, tmp_path):
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        (dict(n_trajectories=0), "trajectories must be positive"),
-        (dict(n_trajectories=2, n_actions=0), "actions"),
-        (dict(n_trajectories=2, shard_size=0), "shard size"),
+        (dict(n_trajectories=0), "n_trajectories must be at least 1, got 0"),
+        (dict(n_trajectories=2, n_actions=0), "n_actions must be at least 1, got 0"),
+        (dict(n_trajectories=2, shard_size=0), "shard_size must be at least 1, got 0"),
     ],
 )
 def test_bad_specs_are_refused(kwargs, message):

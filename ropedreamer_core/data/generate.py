@@ -1,9 +1,8 @@
 """Parallel, sharded, resumable and deterministic dataset generation (``ropedreamer generate``).
 
-Trajectory k is simulated from the seed sequence ``(seed, k, attempt)``: its arrays depend only on
-the spec and k, never on the number of workers or on which shard finished first. A trajectory
-whose physics fails (:class:`SimulationUnstable`) is discarded, logged with its reason in the
-manifest, and regenerated with the next attempt number.
+Trajectory k depends only on the spec and k, never on the number of workers or on which shard
+finished first (:mod:`~ropedreamer_core.data.shards`); a trajectory whose physics failed is
+simulated again, and the discarded attempt logged with its reason in the manifest.
 
 Output directory: ``shard_00000.npz`` ... (written atomically, so a killed run leaves only
 complete shards and a re-run generates the missing ones) and ``manifest.json`` (see
@@ -12,7 +11,6 @@ complete shards and a re-run generates the missing ones) and ``manifest.json`` (
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import multiprocessing
 import os
@@ -20,95 +18,10 @@ import time
 from pathlib import Path
 from typing import Callable, Iterator
 
-import numpy as np
-
 from ropedreamer_core.data import manifest as manifest_io
-from ropedreamer_core.sim.protocol import ACTION_STEP_M, Trajectory, run_trajectory, sample_trajectory_plan
-from ropedreamer_core.sim.scene import RopeSceneConfig
-from ropedreamer_core.sim.simulator import MotionConfig, RopeSimulator, SimulationUnstable
+from ropedreamer_core.data.shards import GenerationSpec, ShardArrays, simulate_shard
 
 log = logging.getLogger(__name__)
-
-
-@dataclasses.dataclass(frozen=True)
-class GenerationSpec:
-    """Everything that determines a generated dataset's arrays."""
-
-    n_trajectories: int
-    n_actions: int = 100
-    seed: int = 0
-    shard_size: int = 10
-    step_m: float = ACTION_STEP_M
-    max_attempts: int = 10
-    scene: RopeSceneConfig = dataclasses.field(default_factory=RopeSceneConfig)
-    motion: MotionConfig = dataclasses.field(default_factory=MotionConfig)
-
-    def __post_init__(self) -> None:
-        if self.n_trajectories <= 0:
-            raise ValueError(f"the number of trajectories must be positive, got {self.n_trajectories}")
-        if self.n_actions <= 0:
-            raise ValueError(f"the number of actions per trajectory must be positive, got {self.n_actions}")
-        if self.shard_size <= 0:
-            raise ValueError(f"the shard size must be positive, got {self.shard_size}")
-        if self.max_attempts <= 0:
-            raise ValueError(f"max_attempts must be positive, got {self.max_attempts}")
-
-    @property
-    def n_shards(self) -> int:
-        return -(-self.n_trajectories // self.shard_size)
-
-    def shard_range(self, shard: int) -> range:
-        first = shard * self.shard_size
-        return range(first, min(first + self.shard_size, self.n_trajectories))
-
-    def to_dict(self) -> dict:
-        return {**dataclasses.asdict(self), "scene": self.scene.to_dict()}
-
-
-def simulate_trajectory(sim: RopeSimulator, spec: GenerationSpec, index: int) -> tuple[Trajectory, list[dict]]:
-    """Trajectory ``index`` of ``spec``, retrying unstable attempts; returns it and the discards."""
-    discarded = []
-    for attempt in range(spec.max_attempts):
-        rng = np.random.default_rng(np.random.SeedSequence([spec.seed, index, attempt]))
-        plan = sample_trajectory_plan(rng, spec.scene.n_segments, spec.n_actions, spec.step_m)
-        try:
-            return run_trajectory(sim, plan), discarded
-        except SimulationUnstable as error:
-            log.warning("trajectory %d attempt %d discarded: %s", index, attempt, error)
-            discarded.append({"trajectory": index, "attempt": attempt, "reason": str(error)})
-    raise RuntimeError(f"trajectory {index}: all {spec.max_attempts} attempts were unstable")
-
-
-_WORKER_SIM: dict[tuple, RopeSimulator] = {}
-
-
-@dataclasses.dataclass(frozen=True)
-class ShardArrays:
-    """One simulated shard, as the driver writes it (see :func:`manifest.write_shard`)."""
-
-    shard: int
-    indices: np.ndarray
-    states: np.ndarray
-    actions: np.ndarray
-    discarded: list[dict]
-
-
-def simulate_shard(spec: GenerationSpec, shard: int) -> ShardArrays:
-    """Simulate shard ``shard`` of ``spec`` (in any process: local pool or Ray worker); the
-    simulator is built once per process and reused."""
-    key = (spec.scene, spec.motion)
-    if key not in _WORKER_SIM:
-        _WORKER_SIM.clear()
-        _WORKER_SIM[key] = RopeSimulator(spec.scene, spec.motion)
-    sim = _WORKER_SIM[key]
-    indices = spec.shard_range(shard)
-    states, actions, discarded = [], [], []
-    for index in indices:
-        trajectory, dropped = simulate_trajectory(sim, spec, index)
-        states.append(trajectory.states)
-        actions.append(trajectory.actions)
-        discarded.extend(dropped)
-    return ShardArrays(shard, np.asarray(indices, dtype=np.int64), np.stack(states), np.stack(actions), discarded)
 
 
 def _simulate_task(task: tuple[GenerationSpec, int]) -> ShardArrays:

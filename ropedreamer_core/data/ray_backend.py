@@ -1,6 +1,6 @@
 """Ray backend of ``ropedreamer generate --backend ray``: one Ray task per shard.
 
-Each task runs :func:`generate.simulate_shard` on a cluster CPU and returns the shard's arrays to
+Each task runs :func:`shards.simulate_shard` on a cluster CPU and returns the shard's arrays to
 the driver, which writes them; so the data are bit-identical to the local backend's for the same
 spec (trajectory k depends only on the spec and k), and the nodes need no shared disk, only the
 same ``ropedreamer`` installed. A task whose worker process or node dies is re-run by Ray (up to
@@ -18,7 +18,7 @@ import logging
 import os
 from typing import Iterator
 
-from ropedreamer_core.data.generate import GenerationSpec, ShardArrays, simulate_shard
+from ropedreamer_core.data.shards import GenerationSpec, ShardArrays, simulate_shard
 
 log = logging.getLogger(__name__)
 

@@ -21,22 +21,26 @@ import numpy as np
 import torch
 
 from ropedreamer_core.planning.cost import ShapeCost
+from ropedreamer_core.settings import setting
 
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
-    """CEM settings; ``time_budget_s`` bounds one replanning step (at least one round runs)."""
+    """CEM settings; ``time_budget_s`` bounds one replanning step (at least one round runs).
 
-    samples: int = 256
-    horizon: int = 10
-    iterations: int = 3
+    The settings' ranges are what the planner node and ``plan-eval`` accept; the planner itself
+    takes any positive counts and budget (tests use a 1 us budget)."""
+
+    samples: int = setting(256, "CEM samples per round", low=2, high=65_536)
+    horizon: int = setting(10, "planned actions", low=1, high=1000)
+    iterations: int = setting(3, "CEM rounds at most", low=1, high=100)
     elite_fraction: float = 0.1
     step_m: float = 0.05
     """Length of every action's XY move [m] (the data's; the models saw no other)."""
-    time_budget_s: float = 0.2
+    time_budget_s: float = setting(0.2, "wall time per replanning step [s]", low=0.001, high=60.0, flag="time-budget")
     initial_std_rad: float = math.pi / 2
     min_std_rad: float = 0.05
-    seed: int = 0
+    seed: int = setting(0, "sampling seed", low=0)
 
     def __post_init__(self) -> None:
         for name in ("samples", "horizon", "iterations"):

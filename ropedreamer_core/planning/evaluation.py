@@ -22,7 +22,7 @@ import numpy as np
 
 from ropedreamer_core.evaluation.metrics import rmse_mm
 from ropedreamer_core.evaluation.open_loop import WARMUP
-from ropedreamer_core.sim import RopeSimulator
+from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator
 from ropedreamer_core.sim.protocol import sample_trajectory_plan
 from ropedreamer_core.sim.simulator import SimulationUnstable
 
@@ -130,14 +130,15 @@ def plan_eval(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
     figure_episodes: int = 3,
+    scene: RopeSceneConfig | None = None,
 ) -> dict:
-    """Run every controller on the same episodes for each K; write ``plan_eval.json``,
-    ``plan_eval.md`` and ``plan_eval.png`` (start, goal and final ropes of a few K = ks[len//2]
-    episodes) under ``out``; return the report."""
+    """Run every controller on the same episodes for each K, simulated with ``scene`` (default:
+    the paper's); write ``plan_eval.json``, ``plan_eval.md`` and ``plan_eval.png`` (start, goal and
+    final ropes of a few K = ks[len//2] episodes) under ``out``; return the report."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     counts = {k: episodes if isinstance(episodes, int) else episodes[k] for k in ks}
-    sim = RopeSimulator()
+    sim = RopeSimulator(scene)
     total, done = sum(counts.values()) * len(controllers), 0
     report: dict = {"ks": ks, "episodes": counts, "seed": seed, "rows": {}}
     shown: list[tuple[Episode, dict[str, np.ndarray]]] = []

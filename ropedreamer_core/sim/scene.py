@@ -37,6 +37,8 @@ from __future__ import annotations
 import dataclasses
 import xml.etree.ElementTree as ET
 
+from ropedreamer_core.settings import check_settings, setting
+
 MIN_SEGMENTS = 3
 JOINTS = ("ball", "universal")
 UNIVERSAL_AXES = ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0))
@@ -56,14 +58,19 @@ class RopeSceneConfig:
     [kg m^2] is numerical rotor inertia (see the module docstring).
     """
 
-    n_segments: int = 70
+    n_segments: int = setting(70, "rope segments L", low=MIN_SEGMENTS, flag="segments")
     link_length_m: float = 0.010
     radius_m: float = 0.005
     density_kg_m3: float = 1000.0
     joint_stiffness: float = 0.005
     joint_damping: float = 0.05
     joint_armature: float = 1e-7
-    joints: str = "ball"
+    joints: str = setting(
+        "ball",
+        "ball: the paper's scene; universal: no twist, about 2x faster, not the paper's scene "
+        "(README: Speed and fidelity)",
+        choices=JOINTS,
+    )
     capsule_friction: float = 0.8
     floor_friction: float = 1.0
     grasp_timeconst_s: float = 0.01
@@ -76,8 +83,7 @@ class RopeSceneConfig:
     integrator: str = "implicitfast"
 
     def __post_init__(self) -> None:
-        if self.n_segments < MIN_SEGMENTS:
-            raise ValueError(f"a rope needs at least {MIN_SEGMENTS} segments, got {self.n_segments}")
+        check_settings(self)
         for name in ("link_length_m", "radius_m", "density_kg_m3", "timestep_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
@@ -87,8 +93,6 @@ class RopeSceneConfig:
             )
         if self.solver not in ("CG", "Newton", "PGS"):
             raise ValueError(f"unknown solver {self.solver!r}")
-        if self.joints not in JOINTS:
-            raise ValueError(f"joints must be one of {', '.join(JOINTS)}, got {self.joints!r}")
 
     def to_dict(self) -> dict:
         """The fields as a dict, ``joints`` only when it is not the paper's ``ball``: dataset

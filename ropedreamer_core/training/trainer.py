@@ -37,9 +37,10 @@ from ropedreamer_core.models.checkpoint import (
     read_checkpoint_dict,
     save_checkpoint,
 )
-from ropedreamer_core.models.frames import mirror_y, reverse_chain
+from ropedreamer_core.models.frames import FRAMES, mirror_y, reverse_chain
 from ropedreamer_core.models.io import ModelIO
-from ropedreamer_core.models.registry import build_model, model_config
+from ropedreamer_core.models.registry import MODEL_NAMES, build_model, model_config
+from ropedreamer_core.settings import check_settings, setting
 from ropedreamer_core.training.distributed import LossModule, Ranks, init_ranks, leave
 from ropedreamer_core.training.windows import epoch_windows, fixed_windows, gather
 
@@ -62,62 +63,74 @@ class TrainConfig:
     after 10); :data:`PRESETS` names other recipes.
     """
 
-    model: str = "rssm-s"
-    epochs: int = 200
-    batch_size: int = 32
-    lr: float = 1e-4
-    lr_schedule: str = "constant"
-    """``constant``, or ``cosine``: linear warm-up over ``warmup_steps`` batches, then a cosine
-    decay to ``lr / 10`` at the last batch of ``epochs``."""
-    warmup_steps: int = 0
-    window: int = 24
-    """States per training window (the pred loss rolls out ``pred_horizon`` steps inside it)."""
-    patience: int = 10
-    seed: int = 0
-    max_batches_per_epoch: int = 0
-    """Cap on batches per epoch (0: all windows of the training split)."""
-    grad_clip: float = 100.0
-    loss_space: str | None = None
-    """Override of the model config's ``loss_space`` (None: the model's default)."""
-    direction_loss_weight: float | None = None
-    """Override of the model config's ``direction_loss_weight`` (None: the model's default)."""
-    pred_horizon: int = 8
-    frame: str | None = None
-    """Override of the model config's frame (None: the model's default, canonical)."""
-    mirror: bool = False
-    """Mirror augmentation: each window is reflected y -> -y (points and dy) with probability
-    1/2. The table scene is symmetric under the reflection (tested against the simulator)."""
-    reverse: bool = False
-    """Reversal augmentation: each window's rope is numbered from its other end (points and the
-    held segment, :func:`~ropedreamer_core.models.frames.reverse_chain`) with probability 1/2,
-    drawn independently of the mirror."""
-    train_trajectories: int = 0
-    """Train on the first this many trajectories of the training split (0: all; learning curves)."""
-    init: str = ""
-    """Start from this checkpoint's model, weights and normalisation (fine-tuning) instead of from
-    scratch; this run's objective settings (pred_horizon, loss_space, direction weight) apply."""
-    precision: str = "fp32"
-    """``fp32``, or ``bf16``: the training forward pass under bfloat16 autocast (about 1.7x the
-    windows per second on AMX CPUs; weights, optimizer and validation stay fp32)."""
-    max_minutes: float = 0.0
-    """Wall-clock budget [min] of training + validation (0: none): no epoch starts that would,
-    at the last epoch's duration, end after it."""
+    model: str = setting("rssm-s", "model to train", choices=MODEL_NAMES)
+    epochs: int = setting(200, "at most this many epochs", low=1)
+    batch_size: int = setting(32, "windows per batch", low=1)
+    lr: float = setting(1e-4, "Adam learning rate (peak of the cosine schedule)", low=0.0)
+    lr_schedule: str = setting(
+        "constant",
+        "constant, or cosine: linear warm-up over warmup_steps batches, then a cosine decay to lr/10 at the "
+        "last batch of epochs",
+        choices=("constant", "cosine"),
+    )
+    warmup_steps: int = setting(0, "batches of linear warm-up of the cosine schedule", low=0)
+    window: int = setting(
+        24, "states per training window (the pred loss rolls out pred_horizon steps inside it)", low=1
+    )
+    patience: int = setting(10, "early stopping after this many epochs without gain", low=1)
+    seed: int = setting(0, "seed of the windows, noise and initial weights")
+    max_batches_per_epoch: int = setting(
+        0, "cap on batches per epoch (0: all windows of the training split)", low=0, flag="max-batches"
+    )
+    grad_clip: float = setting(100.0, "gradient norm clip", low=0.0)
+    loss_space: str | None = setting(
+        None,
+        "errors of rope points after forward kinematics (positions) or of the state vector (state); "
+        "default: the model's",
+        choices=("state", "positions"),
+    )
+    direction_loss_weight: float | None = setting(
+        None, "weight of the link-direction term beside the positions loss; default: the model's"
+    )
+    pred_horizon: int = setting(8, "open-loop steps of the pred loss", low=1)
+    frame: str | None = setting(
+        None,
+        "windows relative to their first state: translated and rotated (canonical), translated (local), or as "
+        "recorded (world); default: the model's",
+        choices=FRAMES,
+    )
+    mirror: bool = setting(False, "mirror augmentation: half the windows reflected y -> -y (points and dy)")
+    """The table scene is symmetric under the reflection (tested against the simulator)."""
+    reverse: bool = setting(
+        False, "reversal augmentation: half the windows numbered from the rope's other end (points and held segment)"
+    )
+    """:func:`~ropedreamer_core.models.frames.reverse_chain`, drawn independently of the mirror."""
+    train_trajectories: int = setting(
+        0, "train on the first N trajectories of the training split (learning curves; 0: all)", low=0
+    )
+    init: str = setting(
+        "",
+        "start from this checkpoint's model, weights and normalisation (same model) instead of from scratch: "
+        "fine-tuning, e.g. on bag2data output",
+    )
+    """This run's objective settings (pred_horizon, loss_space, direction weight) apply."""
+    precision: str = setting(
+        "fp32",
+        "fp32, or bf16: the training forward pass under bfloat16 autocast (about 1.7x the windows per second on "
+        "AMX CPUs; weights, optimizer and validation stay fp32)",
+        choices=("fp32", "bf16"),
+    )
+    max_minutes: float = setting(
+        0.0,
+        "wall-clock budget of training + validation [min] (0: none): no epoch starts that would, at the last "
+        "epoch's duration, end after it",
+        low=0.0,
+    )
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "window", "patience"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("warmup_steps", "train_trajectories", "max_batches_per_epoch"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be 0 or positive, got {getattr(self, name)}")
+        check_settings(self)
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
-        if self.precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
-        if self.lr_schedule not in ("constant", "cosine"):
-            raise ValueError(f"lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}")
-        if self.max_minutes < 0:
-            raise ValueError(f"max_minutes must be 0 (no budget) or positive, got {self.max_minutes}")
         if self.window < self.pred_horizon + 1:
             raise ValueError(f"window ({self.window}) must be at least pred_horizon + 1 ({self.pred_horizon + 1})")
 

@@ -1,47 +1,49 @@
-# Parameters of the RopeDreamer node set (ros2 launch ropedreamer_ros ropedreamer.launch.py).
+# Parameters of the RopeDreamer node set (ros2 launch ropedreamer_ros ropedreamer.launch.py) at their
+# defaults, written by tools/write_ros_config.py from ropedreamer_core/node_settings.py (edit them there).
 # `ros2 param describe /rope_sim <name>` shows each one's description and range; a bad value
 # stops the node with one line, a misspelt name is logged with the closest known one.
 rope_sim:
   ros__parameters:
     segments: 70            # rope segments L
-    link_length_m: 0.01     # [m]
+    link_length_m: 0.01     # segment length [m]
     seed: 0                 # picks the held segment when grasp_segment is -1
-    grasp_segment: -1       # held at start (published on rope/held_segment, latched)
-    regrasp: false          # true: a plan on another segment re-grasps; false: it is refused
+    grasp_segment: -1       # segment held at start; -1: random from seed
+    regrasp: false          # a plan on another segment re-grasps (else it is refused) (runtime)
     state_rate_hz: 2.0      # rope/state republished at this rate [Hz] (runtime)
     max_step_m: 0.1         # longest accepted action displacement [m] (runtime)
-    max_plan_actions: 1000  # longest accepted plan (runtime)
-    plan_policy: preempt    # preempt: the newest plan wins after the current action; queue: arrival order
+    max_plan_actions: 1000  # longest accepted plan [actions] (runtime)
+    plan_policy: preempt    # preempt: the newest plan wins; queue: plans run in arrival order
     queue_depth: 4          # plans waiting while one executes (plan_policy queue)
-    frame_id: world
+    frame_id: world         # frame of rope/state
 rope_predictor:
   ros__parameters:
     checkpoint: ""          # a best.pt from `ropedreamer train`; empty: the shipped checkpoint
-    horizon: 50             # forecast steps per plan (runtime)
+    horizon: 50             # forecast steps per plan (a longer plan is cut) (runtime)
     warmup: 5               # observed steps filtered into the latent state
-    max_step_m: 0.1         # (runtime)
-    max_plan_actions: 1000  # (runtime)
+    max_step_m: 0.1         # longest accepted action displacement [m] (runtime)
+    max_plan_actions: 1000  # longest accepted plan [actions] (runtime)
     link_tolerance: 0.1     # relative link-length error accepted in rope/state (runtime)
-    stale_after_s: 5.0      # warn when the newest state is older at a plan [s] (runtime)
-    inference: fast         # fast (native kernel, within 0.5 mm) or eager (fp32 reference)
-    threads: 2              # inference threads (the fast kernel runs two chains on 2)
-    frame_id: world
+    stale_after_s: 5.0      # warn when the newest state is older than this at a plan [s] (runtime)
+    inference: fast         # forecast path: fast (native kernel, fp16 weights, within 0.5 mm) or eager (fp32 PyTorch reference) (fast or eager)
+    threads: 2              # inference threads (the fast kernel runs RopeDreamer-Res's two chains on 2)
+    frame_id: world         # frame of the forecast markers
 rope_recorder:
   ros__parameters:
-    output_dir: ""          # bag directory to create; default rope_<date>_<time>
-    flush_period_s: 1.0     # bag made durable this often [s]: what a kill -9 can lose
+    output_dir: ""       # bag directory to create; empty: rope_<date>_<time>
+    flush_period_s: 1.0  # the bag is made durable this often [s] (what a kill -9 can lose)
 rope_planner:
   ros__parameters:
-    checkpoint: ""          # empty: the shipped checkpoint
+    checkpoint: ""          # a best.pt from `ropedreamer train`; empty: the shipped checkpoint
     samples: 256            # CEM samples per round
     horizon: 10             # planned actions
     iterations: 3           # CEM rounds at most
-    time_budget_s: 0.2      # per replanning step [s]
-    goal_tolerance_m: 0.02  # RMSE to the goal that counts as reached (runtime)
-    max_actions: 100        # per goal (runtime)
-    publish: first          # first (replan after every action) or whole (runtime)
-    warmup: 5
-    link_tolerance: 0.1
-    threads: 2
-    seed: 0
-    frame_id: world
+    time_budget_s: 0.2      # wall time per replanning step [s]
+    seed: 0                 # sampling seed
+    goal_tolerance_m: 0.02  # RMSE to the goal that counts as reached [m] (runtime)
+    max_actions: 100        # actions per goal before giving up (runtime)
+    publish: first          # what to publish per decision (first or whole) (runtime)
+    plan_timeout_s: 5.0     # replan when no row of the plan executed for this long [s] (runtime)
+    warmup: 5               # observed steps filtered into the model's state
+    link_tolerance: 0.1     # relative link-length error accepted in states and goals
+    threads: 2              # inference threads
+    frame_id: world         # frame of the plan markers

@@ -45,29 +45,16 @@ from ropedreamer_core.messages.codec import (
     encode_action_plan,
     encode_plan_markers,
 )
-from ropedreamer_core.planning.cem import CEMPlanner, PlannerConfig
+from ropedreamer_core.node_settings import PlannerNodeSettings
+from ropedreamer_core.planning.cem import CEMPlanner
 from ropedreamer_core.plans import check_rope_state
 from ropedreamer_core.runtime.goal_keeper import Decision, GoalKeeper, PlanRequest, PublishPlan, Status
-from ropedreamer_ros.parameters import Param, declare
+from ropedreamer_core.settings import build, ros_params
+from ropedreamer_ros.parameters import declare
 from ropedreamer_ros.runner import StartupError, load_node_checkpoint, run, stamp_of
 from ropedreamer_ros.topics import qos_of, subscribe_latched
 
-PARAMS = (
-    Param("checkpoint", "", "a best.pt from `ropedreamer train`; empty: the shipped checkpoint"),
-    Param("samples", 256, "CEM samples per round", low=2, high=65_536),
-    Param("horizon", 10, "planned actions", low=1, high=1000),
-    Param("iterations", 3, "CEM rounds at most", low=1, high=100),
-    Param("time_budget_s", 0.2, "wall time per replanning step [s]", low=0.001, high=60.0),
-    Param("goal_tolerance_m", 0.02, "RMSE to the goal that counts as reached [m]", low=0.0, runtime=True),
-    Param("max_actions", 100, "actions per goal before giving up", low=1, high=1_000_000, runtime=True),
-    Param("publish", "first", "what to publish per decision", choices=("first", "whole"), runtime=True),
-    Param("plan_timeout_s", 5.0, "replan when no row of the plan executed for this long [s]", low=0.1, runtime=True),
-    Param("warmup", 5, "observed steps filtered into the model's state", low=1, high=1000),
-    Param("link_tolerance", 0.1, "relative link-length error accepted in states and goals", low=0.0, high=1.0),
-    Param("threads", 2, "inference threads", low=1, high=256),
-    Param("seed", 0, "sampling seed", low=0),
-    Param("frame_id", "world", "frame of the plan markers"),
-)
+PARAMS = ros_params(PlannerNodeSettings)
 
 
 TICK_S = 0.1
@@ -82,13 +69,7 @@ class PlannerNode(Node):
         torch.set_num_threads(p["threads"])  # the worker thread inherits it
         checkpoint, _ = load_node_checkpoint(p["checkpoint"])
         try:
-            config = PlannerConfig(
-                samples=p["samples"],
-                horizon=p["horizon"],
-                iterations=p["iterations"],
-                time_budget_s=p["time_budget_s"],
-                seed=p["seed"],
-            )
+            config = build(PlannerNodeSettings, p).cem
         except ValueError as error:
             raise StartupError(str(error)) from None
         forecaster = checkpoint.forecaster("fast")

@@ -40,28 +40,14 @@ from ropedreamer_core.messages.codec import (
     encode_forecast_markers,
     encode_plan_record,
 )
+from ropedreamer_core.node_settings import PredictorSettings
 from ropedreamer_core.runtime.forecast_scheduler import Decision, Filtering, Forecast, ForecastScheduler, Superseded
-from ropedreamer_ros.parameters import Param, declare
+from ropedreamer_core.settings import ros_params
+from ropedreamer_ros.parameters import declare
 from ropedreamer_ros.runner import load_node_checkpoint, run
 from ropedreamer_ros.topics import qos_of, subscribe_latched
 
-PARAMS = [
-    Param("checkpoint", "", "a best.pt from `ropedreamer train`; empty: the shipped checkpoint"),
-    Param("horizon", 50, "forecast steps per plan (a longer plan is cut)", low=1, high=10_000, runtime=True),
-    Param("warmup", 5, "observed steps filtered into the latent state", low=1, high=1000),
-    Param("max_step_m", 0.1, "longest accepted action displacement [m]", low=0.0, high=10.0, runtime=True),
-    Param("max_plan_actions", 1000, "longest accepted plan [actions]", low=1, high=1_000_000, runtime=True),
-    Param("link_tolerance", 0.1, "relative link-length error accepted in rope/state", low=0.0, high=1.0, runtime=True),
-    Param("stale_after_s", 5.0, "warn when the newest state is older than this at a plan [s]", low=0.0, runtime=True),
-    Param(
-        "inference",
-        "fast",
-        "forecast path: fast (native kernel, fp16 weights, within 0.5 mm) or eager (fp32 PyTorch reference)",
-        choices=("fast", "eager"),
-    ),
-    Param("threads", 2, "inference threads (the fast kernel runs RopeDreamer-Res's two chains on 2)", low=1, high=256),
-    Param("frame_id", "world", "frame of the forecast markers"),
-]
+PARAMS = ros_params(PredictorSettings)
 
 LIMITS = ("warmup", "horizon", "max_step_m", "max_plan_actions", "link_tolerance", "stale_after_s")  # the scheduler's
 

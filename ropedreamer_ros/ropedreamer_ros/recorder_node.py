@@ -19,15 +19,14 @@ from rclpy.node import Node
 
 from ropedreamer_core import interfaces
 from ropedreamer_core.bags.writer import BagWriter, qos_profile
-from ropedreamer_ros.parameters import Param, declare
+from ropedreamer_core.node_settings import RecorderSettings
+from ropedreamer_core.settings import ros_params
+from ropedreamer_ros.parameters import declare
 from ropedreamer_ros.runner import StartupError, run
 from ropedreamer_ros.topics import qos_of, subscribe_latched
 
 QOS_DEPTH = 1000
-PARAMS = [
-    Param("output_dir", "", "bag directory to create; empty: rope_<date>_<time>"),
-    Param("flush_period_s", 1.0, "the bag is made durable this often [s] (what a kill -9 can lose)", low=0.01),
-]
+PARAMS = ros_params(RecorderSettings)
 
 
 def message_class(type_name: str):

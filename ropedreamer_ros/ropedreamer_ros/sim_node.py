@@ -38,26 +38,16 @@ from std_srvs.srv import Trigger
 
 from ropedreamer_core import interfaces
 from ropedreamer_core.messages.codec import Stamp, decode_float64_multiarray, encode_executed_action, encode_pose_array
+from ropedreamer_core.node_settings import SimSettings
 from ropedreamer_core.plans import parse_action_plan, plan_id
 from ropedreamer_core.runtime.plan_executor import PlanExecutor, Refused, Report, Row
+from ropedreamer_core.settings import ros_params
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator, SimulationUnstable
-from ropedreamer_ros.parameters import Param, declare
+from ropedreamer_ros.parameters import declare
 from ropedreamer_ros.runner import StartupError, run, stamp_of
 from ropedreamer_ros.topics import qos_of
 
-PARAMS = [
-    Param("segments", 70, "rope segments L", low=3, high=1000),
-    Param("link_length_m", 0.01, "segment length [m]", low=1e-4, high=1.0),
-    Param("seed", 0, "picks the held segment when grasp_segment is -1"),
-    Param("grasp_segment", -1, "segment held at start; -1: random from seed", low=-1),
-    Param("regrasp", False, "a plan on another segment re-grasps (else it is refused)", runtime=True),
-    Param("state_rate_hz", 2.0, "rope/state republished at this rate [Hz]", low=0.01, high=1000.0, runtime=True),
-    Param("max_step_m", 0.1, "longest accepted action displacement [m]", low=0.0, high=10.0, runtime=True),
-    Param("max_plan_actions", 1000, "longest accepted plan [actions]", low=1, high=1_000_000, runtime=True),
-    Param("plan_policy", "preempt", "preempt: the newest plan wins; queue: plans run in arrival order"),
-    Param("queue_depth", 4, "plans waiting while one executes (plan_policy queue)", low=1, high=1000),
-    Param("frame_id", "world", "frame of rope/state"),
-]
+PARAMS = ros_params(SimSettings)
 
 
 class SimNode(Node):

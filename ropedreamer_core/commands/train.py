@@ -1,0 +1,54 @@
+"""``ropedreamer train``: train a model on a dataset (the same command resumes)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from ropedreamer_core.commands.common import CliError
+from ropedreamer_core.progress import progress_bar
+from ropedreamer_core.settings import add_arguments, build, given
+from ropedreamer_core.training.trainer import PRESETS, TrainConfig
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train", help="train a model on a dataset (re-run the same command to resume)")
+    p.add_argument("--data", required=True, help="dataset directory (from generate)")
+    p.add_argument("--out", required=True, help="run directory: best.pt, last.pt, metrics.csv")
+    p.add_argument(
+        "--preset",
+        choices=tuple(PRESETS),
+        default="paper",
+        help=(
+            "training recipe: paper (default: the paper's settings) or fit (lr 3e-4 with warm-up and cosine decay, "
+            "batch 64, mirror augmentation, bf16); the flags below override it"
+        ),
+    )
+    add_arguments(p, TrainConfig, unset=True)
+    p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one rank of a torchrun launch: data-parallel (DDP; gloo on CPU, NCCL on GPU); "
+        "e.g. torchrun --nproc-per-node 2 -m ropedreamer_core train --distributed ...",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> None:
+    from ropedreamer_core.training.distributed import launched_by_torchrun
+    from ropedreamer_core.training.trainer import train
+
+    config = build(TrainConfig, {**PRESETS[args.preset], **given(args, TrainConfig)})
+    if launched_by_torchrun() and int(os.environ["WORLD_SIZE"]) > 1 and not args.distributed:
+        raise CliError(f"started by torchrun as {os.environ['WORLD_SIZE']} processes: add --distributed")
+    bar = progress_bar("train", "batch")
+    record = train(args.data, args.out, config, device=args.device, progress=bar, distributed=args.distributed)
+    bar.close()
+    history = record["history"]
+    if history and int(os.environ.get("RANK", "0")) == 0:
+        best = min(history, key=lambda row: row["val_loss"])
+        print(
+            f"{args.out}: {record['finished'] or 'stopped'}; best validation loss {best['val_loss']:.4g} at epoch "
+            f"{best['epoch']} (best.pt), {sum(r['seconds'] for r in history):.0f} s training, metrics in metrics.csv"
+        )
