@@ -9,7 +9,7 @@ ROS_INSTALL := ros2_ws/install/ropedreamer_ros
 ROS_STAMP := $(ROS_INSTALL)/share/ropedreamer_ros/package.xml
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST PYTHONPATH=$(CURDIR)/$(ROS_INSTALL)/lib/python3.11/site-packages
 
-.PHONY: demo demo-plan demo-offline test venv ros bench-sim bench-ros benchmark plant-bugs clean
+.PHONY: demo demo-plan demo-offline test test-fast venv ros bench-sim bench-ros benchmark plant-bugs clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -45,6 +45,10 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check $(LINTED)
 	$(VENV)/bin/ruff format --check $(LINTED)
 	$(PY) -m pytest -q
+
+# the unit tests only (no ROS processes, no slow simulation or training tests): under a minute
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not ros and not slow"
 
 bench-sim: $(STAMP)
 	$(VENV)/bin/ropedreamer bench-sim --actions 20

@@ -63,6 +63,14 @@ def ros_environment():
             os.environ[key] = value
 
 
+def pytest_collection_modifyitems(items):
+    """Every test under tests/ros is marked ``ros``."""
+    here = Path(__file__).parent
+    for item in items:
+        if here in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.ros)
+
+
 @pytest.fixture(scope="session")
 def ros_install(tmp_path_factory) -> Path:
     """``colcon build`` of ros2_ws into a temporary base; returns its install directory."""

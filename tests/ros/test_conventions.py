@@ -44,7 +44,7 @@ def _predictor_and_its_plan_records(start_node, checkpoint, ros_context):  # noq
     from ropedreamer_core.messages.codec import decode_plan_record
 
     predictor = start_node("predictor", checkpoint=str(checkpoint))
-    predictor.wait_for_log("ready for ropes")
+    predictor.wait_ready()
     probe = Probe(ros_context)
     answered: list = []
     probe.node.create_subscription(
@@ -108,7 +108,7 @@ def test_parameters_are_described_changed_at_runtime_or_refused(start_node, chec
 
     sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5, grasp_segment=3, state_rate=9)  # 5: an int
     predictor = start_node("predictor", checkpoint=str(checkpoint))
-    sim.wait_for_log("waiting for plans")
+    sim.wait_ready()
     assert "unknown parameter 'state_rate' ignored (did you mean state_rate_hz?)" in sim.log()
     predictor.wait_for_log("first rope state received")
     assert "forecasts through native fp16 kernel" in predictor.log()  # the fast path by default
@@ -212,7 +212,7 @@ def test_regrasp_is_explicit_and_published(start_node, ros_context):
     from std_msgs.msg import Int32
 
     sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, regrasp="true")
-    sim.wait_for_log("waiting for plans")
+    sim.wait_ready()
     probe = Probe(ros_context)
     held = []
     probe.node.create_subscription(Int32, "/rope/held_segment", lambda m: held.append(m.data), _latched())
@@ -253,7 +253,7 @@ def test_reset_service_publishes_a_reset_step_the_predictor_sees(start_node, che
 
 def test_a_stale_state_gets_a_warning(start_node, checkpoint, ros_context):  # noqa: F811
     predictor = start_node("predictor", checkpoint=str(checkpoint), stale_after_s=0.5)
-    predictor.wait_for_log("ready for ropes")
+    predictor.wait_ready()
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/state", 2)  # the probe's own and the predictor's
     _feed_until_ready(probe, predictor)
@@ -266,7 +266,7 @@ def test_a_stale_state_gets_a_warning(start_node, checkpoint, ros_context):  # n
 
 def test_sigint_mid_plan_ends_the_sim_cleanly(start_node, ros_context):
     sim = start_node("sim", segments=SEGMENTS, grasp_segment=3)
-    sim.wait_for_log("waiting for plans")
+    sim.wait_ready()
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/action", 1)
     probe.publish_plan([3, 0.0, 0.02] * 400)
@@ -279,8 +279,8 @@ def test_the_shipped_parameter_file_names_only_declared_parameters(start_node, r
     params = ros_install / "ropedreamer_ros" / "share" / "ropedreamer_ros" / "config" / "ropedreamer.yaml"
     sim = start_node("sim", ros_args=("--params-file", str(params)))
     recorder = start_node("recorder", ros_args=("--params-file", str(params)))
-    sim.wait_for_log("waiting for plans")
-    recorder.wait_for_log("recording")
+    sim.wait_ready()
+    recorder.wait_ready()
     assert "unknown parameter" not in sim.log() + recorder.log()
     assert sim.stop() == 0 and recorder.stop() == 0
 
@@ -377,7 +377,7 @@ def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_
     from ropedreamer_core.messages.codec import decode_plan_record
 
     predictor = start_node("predictor", checkpoint=str(checkpoint))
-    predictor.wait_for_log("ready for ropes")
+    predictor.wait_ready()
     probe = Probe(ros_context)
     answered = []
     probe.node.create_subscription(
@@ -489,7 +489,7 @@ def test_a_late_subscriber_gets_the_latest_state_at_once(start_node, ros_context
     from geometry_msgs.msg import PoseArray
 
     sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, state_rate_hz=0.01)  # rope/state every 100 s
-    sim.wait_for_log("waiting for plans")
+    sim.wait_ready()
     time.sleep(1.0)  # the start-up state on rope/state has gone by
     probe = Probe(ros_context)
     latest = []

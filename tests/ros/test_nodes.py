@@ -131,12 +131,9 @@ def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, 
         "sim", segments=SEGMENTS, state_rate_hz=5.0, grasp_segment=4
     )  # the plan moves segment 4: no regrasp
     predictor = start_node("predictor", checkpoint=str(checkpoint))
-    for node, text in (
-        (recorder, "recording"),
-        (sim, "waiting for plans"),
-        (predictor, "ready for ropes of 10 points"),
-    ):
-        node.wait_for_log(text)
+    for node in (recorder, sim, predictor):
+        node.wait_ready()
+    assert "ready for ropes of 10 points" in predictor.log()
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/action", 3)  # sim, predictor, recorder
     predictor.wait_for_log("first rope state received")
@@ -226,13 +223,13 @@ def test_a_sim_reset_is_marked_and_cuts_the_run_online_and_in_the_bag(start_node
 
 def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, ros_context):
     predictor = start_node("predictor", checkpoint=str(checkpoint), max_step_m=0.1)
-    predictor.wait_for_log("ready for ropes")
+    predictor.wait_ready()
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/action", 1)
     probe.publish_plan([3, 0.0, 0.05])
     predictor.wait_for_log("got a plan before any rope state: no forecast")
     sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, max_step_m=0.1, grasp_segment=3)
-    sim.wait_for_log("waiting for plans")
+    sim.wait_ready()
     probe.wait_for_subscribers("/rope/action", 2)
     predictor.wait_for_log("first rope state received")
     probe.spin_until(lambda: len(probe.states) >= 3, what="rope states")

@@ -41,8 +41,8 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
     planner = start_node(
         "planner", samples=64, horizon=4, iterations=2, time_budget_s=1.0, max_actions=8, goal_tolerance_m=0.01
     )
-    sim.wait_for_log("waiting for plans")
-    planner.wait_for_log("waiting for a goal", timeout_s=120)
+    sim.wait_ready()
+    planner.wait_ready(timeout_s=120)
     probe = Probe(ros_context)
     statuses: list[str] = []
     probe.node.create_subscription(String, "/rope/plan/status", lambda m: statuses.append(m.data), 10)
@@ -157,7 +157,7 @@ def test_a_plan_nothing_comes_of_is_reported_and_planned_again(start_node, ros_c
 
     start, goal = _goal()
     planner = start_node("planner", samples=64, horizon=4, iterations=2, plan_timeout_s=0.5)
-    planner.wait_for_log("waiting for a goal", timeout_s=120)
+    planner.wait_ready(timeout_s=120)
     probe = Probe(ros_context)
     latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     probe.node.create_publisher(Int32, "/rope/held_segment", latched).publish(Int32(data=HELD))
