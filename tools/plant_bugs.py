@@ -150,9 +150,59 @@ BUGS = (
     Bug(
         "sim: plans longer than max_step_m executed",
         "ropedreamer_ros/ropedreamer_ros/sim_node.py",
-        "plan = parse_action_plan(values, self.sim.scene.n_segments, self.max_step_m, dims)",
-        "plan = parse_action_plan(values, self.sim.scene.n_segments, 1e9, dims)",
+        "values, self.sim.scene.n_segments, self.max_step_m, dims, self.max_plan_actions, held",
+        "values, self.sim.scene.n_segments, 1e9, dims, self.max_plan_actions, held",
         ("tests/ros/test_nodes.py::test_bad_input_is_logged_and_the_nodes_keep_serving",),
+    ),
+    Bug(
+        "executor: a newer plan no longer preempts the running one",
+        "ropedreamer_core/runtime/plan_executor.py",
+        "self._stop_running(by_reset=False)",
+        "pass",
+        ("tests/test_plan_executor.py",),
+    ),
+    Bug(
+        "executor: the plan queue holds one plan more than queue_depth",
+        "ropedreamer_core/runtime/plan_executor.py",
+        "elif len(self._waiting) >= self.queue_depth:",
+        "elif len(self._waiting) > self.queue_depth:",
+        ("tests/test_plan_executor.py",),
+    ),
+    Bug(
+        "predictor: a newer plan no longer supersedes the queued forecast",
+        "ropedreamer_core/runtime/forecast_scheduler.py",
+        "self._queued = Forecast(identity, rows, arrived, *(start or self._newest))",
+        "self._queued = self._queued or Forecast(identity, rows, arrived, *(start or self._newest))",
+        ("tests/test_forecast_scheduler.py",),
+    ),
+    Bug(
+        "predictor: the sim counts as busy only while plans wait, not while its plan has rows left",
+        "ropedreamer_core/runtime/forecast_scheduler.py",
+        "return bool(self._waiting) or (length is not None and row < length - 1)",
+        "return bool(self._waiting)",
+        ("tests/test_forecast_scheduler.py",),
+    ),
+    Bug(
+        "planner: the stall timeout never fires on a clock tick",
+        "ropedreamer_core/runtime/goal_keeper.py",
+        '"""The clock: a plan that stalled is planned again even when no message arrives."""\n'
+        "        return self._decide(now)",
+        '"""The clock: a plan that stalled is planned again even when no message arrives."""\n        return []',
+        ("tests/test_goal_keeper.py",),
+    ),
+    Bug(
+        "planner: the goal tolerance [m] compared with the RMSE in mm",
+        "ropedreamer_core/runtime/goal_keeper.py",
+        "if error_mm <= 1e3 * self.goal_tolerance_m:",
+        "if error_mm <= self.goal_tolerance_m:",
+        ("tests/test_goal_keeper.py",),
+    ),
+    Bug(
+        "topics: a latched topic no longer heard from plain (volatile) publishers",
+        "ropedreamer_ros/ropedreamer_ros/topics.py",
+        "node.create_subscription(msg_type, topic.name, once, plain, raw=raw),",
+        "",
+        ("tests/ros/test_planner.py::test_a_goal_from_a_plain_publisher_is_heard_and_reached",),
     ),
 )
 
