@@ -46,16 +46,14 @@ def wait_until_ready(
     namespace: str = "/",
     process: subprocess.Popen | None = None,
 ) -> None:
-    """Spin ``observer`` until :func:`is_ready`.
+    """Poll the graph of ``observer`` until :func:`is_ready`.
 
     ``RuntimeError`` when ``process`` exits first or ``timeout_s`` [s] passes.
     """
-    import rclpy
-
     deadline = time.monotonic() + timeout_s
     while not is_ready(observer, node_name, namespace):
         if process is not None and process.poll() is not None:
             raise RuntimeError(f"{node_name} exited with status {process.returncode} before it was ready")
         if time.monotonic() > deadline:
             raise RuntimeError(f"{node_name} was not ready within {timeout_s:.0f} s (no {READY_ENDPOINT[node_name]})")
-        rclpy.spin_once(observer, timeout_sec=0.1)
+        time.sleep(0.1)  # the graph is updated by the middleware's own threads: nothing to spin
