@@ -186,6 +186,7 @@ def test_a_sim_reset_cuts_the_run_and_is_no_transition(trajectory, tmp_path):
     assert any("sim reset after the unstable action" in line for line in pairs.report)
 
 
+@pytest.mark.slow
 def test_bag2data_writes_a_dataset_that_trains(trajectory, tmp_path):
     write_recording(tmp_path / "bag", trajectory.states, trajectory.actions)
     manifest = bags_to_dataset([tmp_path / "bag"], tmp_path / "data", actions_per_trajectory=12)

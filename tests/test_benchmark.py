@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from ropedreamer_core.cli import main
 from ropedreamer_core.pipelines.benchmark import SCALES
+
+pytestmark = pytest.mark.slow  # simulation, training or several processes per test (make test-fast leaves them out)
 
 
 def test_benchmark_trains_and_reports_every_model(long_dataset_dir, tmp_path, capsys):

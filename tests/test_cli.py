@@ -10,6 +10,8 @@ import pytest
 
 from ropedreamer_core.cli import build_parser
 
+pytestmark = pytest.mark.slow  # simulation, training or several processes per test (make test-fast leaves them out)
+
 SUBCOMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
 
 

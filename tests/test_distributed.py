@@ -9,11 +9,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 from ropedreamer_core.cli import main
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.training.distributed import Ranks
+
+pytestmark = pytest.mark.slow  # simulation, training or several processes per test (make test-fast leaves them out)
 
 HELPER = Path(__file__).parent / "helpers" / "ddp_step.py"
 TORCHRUN = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2"]

@@ -41,6 +41,7 @@ def warm_up_and_plans(short_trajectory, batch: int, steps: int):
     return points, actions, plans
 
 
+@pytest.mark.slow
 def test_batch_one_fast_forecast_is_the_native_kernel_within_half_a_millimetre(shipped, short_trajectory):
     points, actions, plans = warm_up_and_plans(short_trajectory, 3, 50)
     eager, quick = shipped.forecaster(), shipped.forecaster("fast")
@@ -54,6 +55,7 @@ def test_batch_one_fast_forecast_is_the_native_kernel_within_half_a_millimetre(s
         assert reference[0, -1].sub(points[0, -1]).norm(dim=-1).mean() > 0.02  # the rope did move
 
 
+@pytest.mark.slow
 def test_large_batches_run_in_bf16_within_half_a_millimetre(shipped, short_trajectory):
     points, actions, plans = warm_up_and_plans(short_trajectory, fast.BF16_MIN_BATCH, 10)
     eager, quick = shipped.forecaster(), shipped.forecaster("fast")
@@ -75,6 +77,7 @@ def test_forecast_steps_decodes_only_the_asked_steps(shipped, short_trajectory):
 TINY = ["rssm-tiny", "rssm-det-tiny", "rssm-res-tiny", "ganet-tiny", "inbilstm-tiny"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", TINY)
 @pytest.mark.parametrize("batch", [1, fast.BF16_MIN_BATCH])
 def test_every_family_rolls_out_like_its_module(name, batch):
@@ -142,6 +145,7 @@ def test_an_unknown_path_is_refused(shipped):
         shipped.forecaster("turbo")
 
 
+@pytest.mark.slow
 def test_a_failing_compiler_leaves_large_batches_on_the_eager_step(monkeypatch, shipped, short_trajectory, caplog):
     import torch._inductor.config as inductor
 

@@ -11,6 +11,8 @@ import torch
 from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.pipelines.learning_curve import fit_power_law, run_learning_curve
 
+pytestmark = pytest.mark.slow  # simulation, training or several processes per test (make test-fast leaves them out)
+
 
 def test_power_law_fit_recovers_its_parameters():
     sizes = np.array([50.0, 100.0, 200.0, 400.0])

@@ -175,6 +175,7 @@ def test_forecaster_returns_world_points_and_only_chain_and_residual_keep_link_l
     np.testing.assert_allclose(np.linalg.norm(frames.numpy(), axis=-1), 1.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_paper_sizes_and_parameter_counts():
     """IN-BiLSTM matches table II within 1 %; GA-Net keeps table II's hyperparameters (its
     counts differ: the paper gives no layer layout) and grows with d_model and d_hidden."""

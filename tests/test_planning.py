@@ -98,6 +98,7 @@ def sim():
     return RopeSimulator()
 
 
+@pytest.mark.slow
 def test_episodes_are_reproducible_and_the_oracle_reaches_its_goal(sim):
     episode = make_episode(sim, k=3, seed=11)
     again = make_episode(sim, k=3, seed=11)
@@ -106,6 +107,7 @@ def test_episodes_are_reproducible_and_the_oracle_reaches_its_goal(sim):
     assert outcome.actions == 3 and outcome.rmse_mm < 1e-6  # the same physics state, the same actions
 
 
+@pytest.mark.slow
 def test_greedy_and_the_no_change_model_in_the_closed_loop(sim, tmp_path):
     controllers = {"greedy": Greedy(), "no-change MPC": MPC(CEMPlanner(HoldLastState(), PlannerConfig(samples=8)))}
     report = plan_eval(controllers, [3], 2, tmp_path, seed=5)

@@ -20,6 +20,8 @@ from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
 from ropedreamer_core.data.ray_backend import TASK_NAME
 from ropedreamer_core.sim import RopeSceneConfig
 
+pytestmark = pytest.mark.slow  # simulation, training or several processes per test (make test-fast leaves them out)
+
 pytest.importorskip("ray")
 
 CLI = [sys.executable, "-m", "ropedreamer_core"]

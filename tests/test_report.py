@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 import torch
 
 from ropedreamer_core.cli import main
@@ -46,6 +47,7 @@ def test_topology_matches_compare_gauss_codes_state_by_state():
     assert topology_matches(forecast, truth).tolist() == [[True, True, False], [True, False, False]]
 
 
+@pytest.mark.slow
 def test_evaluate_writes_a_report_for_every_checkpoint(long_dataset_dir, tmp_path, capsys):
     for name in ("a", "b"):
         (tmp_path / name).mkdir()
@@ -96,6 +98,7 @@ def test_evaluate_refuses_a_checkpoint_for_another_rope(long_dataset_dir, tmp_pa
     assert "is for a rope of 70 segments of 10 mm, not 10 segments" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_the_physics_reference_resimulates_each_rollout_from_its_last_observed_state(long_dataset_dir, tmp_path):
     """The project's own simulator from the recorded state: far closer than holding the state at
     step 1 (the scene is only chaotic over many actions), and refused for data it did not make."""
@@ -136,6 +139,7 @@ def test_physics_forecasts_in_worker_processes_equal_the_serial_ones_and_count_e
     assert serial.shape == (2, 2, 10, 3) and np.linalg.norm(serial[0, 0, 4] - serial[1, 0, 4]) > 0.05
 
 
+@pytest.mark.slow
 def test_evaluate_reversed_numbers_every_rope_from_its_other_end(long_dataset_dir, tmp_path):
     """The same rollouts on the renumbered ropes: the "no change" reference recomputed from
     reverse_chain's ropes, and the report says which way round it was read."""

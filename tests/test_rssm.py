@@ -111,6 +111,7 @@ def test_sampling_only_in_training_mode_and_never_in_the_ablation():
     assert torch.equal(ablation.observe(states, actions).z, ablation.observe(states, actions).z)
 
 
+@pytest.mark.slow
 def test_tiny_model_overfits_a_tiny_batch():
     model = tiny().train()
     states, actions = random_batch(batch=2, steps=12)

@@ -64,6 +64,7 @@ def test_sample_bag_replays_into_a_dataset_and_scores(tmp_path, capsys):
     assert result["rmse_mm_mean"][0] == pytest.approx(np.mean(step1), abs=1e-3)
 
 
+@pytest.mark.slow
 def test_the_shipped_model_fine_tunes_on_a_bag_derived_dataset(tmp_path):
     """``train --init``: the shipped checkpoint onto bag2data output of the sample bag. It starts
     from the shipped weights, so its first validation loss is far below a fresh model's."""

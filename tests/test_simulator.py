@@ -42,6 +42,7 @@ def test_rest_state_is_a_straight_rope_of_equidistant_points(n_segments):
     assert np.allclose(points[:, 1:], [0.0, RADIUS_M])
 
 
+@pytest.mark.slow
 def test_every_recorded_state_keeps_link_length_and_does_not_interpenetrate(short_trajectory):
     _, trajectory = short_trajectory
     states = trajectory.states.astype(np.float64)
@@ -244,6 +245,7 @@ def test_the_joints_enter_a_manifest_only_when_they_are_not_the_papers():
         RopeSceneConfig(joints="hinge")
 
 
+@pytest.mark.slow
 def test_a_rope_read_from_its_other_end_moves_as_the_reversal_augmentation_assumes():
     """Grasping segment L-1-u of the rope turned end for end (a half turn about z: the reset rope
     is straight and centred) gives, read backwards, the trajectory of grasping u, as closely as

@@ -24,6 +24,7 @@ def metrics_rows(run) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_resumed_run_continues_at_the_next_epoch_and_matches_an_uninterrupted_one(tiny_dataset_dir, tmp_path):
     straight = train(tiny_dataset_dir, tmp_path / "straight", TINY)
     assert straight["epoch"] == 3 and straight["finished"] == "reached 3 epochs"
@@ -147,6 +148,7 @@ def test_cli_train_writes_a_run(tiny_dataset_dir, tmp_path, capsys):
     assert "longer than the trajectories (21 states)" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ganet-tiny", "ganet-quat-tiny", "inbilstm-tiny"])
 def test_baselines_train_through_the_same_trainer_and_checkpoint_format(name, tiny_dataset_dir, tmp_path):
     record = train(tiny_dataset_dir, tmp_path / "run", dataclasses.replace(TINY, model=name, epochs=2))
@@ -164,6 +166,7 @@ def test_one_step_models_need_a_window_two_longer_than_the_horizon(tiny_dataset_
         train(tiny_dataset_dir, tmp_path / "run", dataclasses.replace(TINY, model="ganet-tiny", window=5))
 
 
+@pytest.mark.slow
 def test_time_budget_stops_before_an_epoch_that_would_overrun(tiny_dataset_dir, tmp_path):
     budget = dataclasses.replace(TINY, epochs=50, max_minutes=1e-6)  # less than any epoch takes
     record = train(tiny_dataset_dir, tmp_path / "run", budget)
@@ -187,6 +190,7 @@ def test_budget_is_spent_when_another_epoch_of_the_same_length_would_overrun():
     assert _budget_spent([{"seconds": 40.0}], 1.2)  # older histories without epoch_seconds: 80 s > 72 s
 
 
+@pytest.mark.slow
 def test_fine_tuning_starts_from_the_checkpoint_and_keeps_its_normalisation(
     tiny_dataset_dir, long_dataset_dir, tmp_path
 ):
@@ -247,6 +251,7 @@ def test_cosine_schedule_warms_up_then_decays_to_a_tenth():
         TrainConfig(lr_schedule="linear")
 
 
+@pytest.mark.slow
 def test_reversal_augmentation_is_deterministic_and_resumes_runs_saved_before_it(tiny_dataset_dir, tmp_path):
     one_epoch = dataclasses.replace(TINY, epochs=1, window=8, seed=2)  # 4 of its 6 windows reversed
     plain = train(tiny_dataset_dir, tmp_path / "plain", one_epoch)["history"][0]["train_loss"]

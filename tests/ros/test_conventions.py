@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from test_nodes import SEGMENTS, Probe, checkpoint  # noqa: F401 - the fixture is used by name
+from test_nodes import SEGMENTS, Probe, checkpoint, wait_until_recorded  # noqa: F401 - the fixture is used by name
 
 from ropedreamer_core.messages.codec import Stamp, encode_pose_array
 
@@ -339,6 +339,7 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
     probe.spin_until(
         lambda: probe.node.count_publishers("/rope/executed_action") >= 2, what="the sim's executed actions"
     )
+    wait_until_recorded(bag, "/rope/state")  # the recorder hears the sim before the plan
     time.sleep(1.0)  # the recorder and the probe must have matched every publisher
     heading = 2.4 * np.arange(300)
     long_plan = np.column_stack([np.full(300, 3.0), 0.02 * np.cos(heading), 0.02 * np.sin(heading)])

@@ -118,6 +118,25 @@ class Probe:
         self.spin_until(ready, what=f"{count} subscribers on {topic}")
 
 
+def wait_until_recorded(bag: Path, topic: str, count: int = 1, timeout_s: float = 30.0) -> None:
+    """Until the recorder's ``metadata.yaml`` (rewritten at every flush) counts ``count`` messages on
+    ``topic``: its subscription has matched that publisher (the graph shows a reader before the
+    writers it must hear have matched it, and what they publish in between is not recorded)."""
+    from ruamel.yaml import YAML
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            info = YAML(typ="safe").load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+        except (FileNotFoundError, KeyError, TypeError):
+            counts = {}  # not written yet, or replaced as it was read
+        if counts.get(topic, 0) >= count:
+            return
+        assert time.monotonic() < deadline, f"the recorder had {counts.get(topic, 0)} of {count} on {topic}"
+        time.sleep(0.1)
+
+
 def assert_rope_like(positions: np.ndarray) -> None:
     assert np.isfinite(positions).all()
     links = np.linalg.norm(np.diff(positions, axis=-2), axis=-1)
@@ -137,6 +156,7 @@ def test_sim_predictor_recorder_end_to_end(start_node, checkpoint, ros_context, 
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/action", 3)  # sim, predictor, recorder
     predictor.wait_for_log("first rope state received")
+    wait_until_recorded(bag, "/rope/state")  # the recorder hears the sim before the plan
     probe.spin_until(lambda: len(probe.states) >= 2, what="rope states")
     stamps = len(probe.states)
     probe.spin_until(lambda: len(probe.states) > stamps, what="a fresh state")
@@ -200,8 +220,10 @@ def test_a_sim_reset_is_marked_and_cuts_the_run_online_and_in_the_bag(start_node
     recorder = start_node("recorder", output_dir=str(bag))
     sim = start_node("sim", segments=SEGMENTS, state_rate_hz=5.0, grasp_segment=4, max_step_m=3.0)
     predictor = start_node("predictor", checkpoint=str(checkpoint), max_step_m=3.0)
-    for node, text in ((recorder, "recording"), (sim, "waiting for plans"), (predictor, "first rope state received")):
-        node.wait_for_log(text)
+    for node in (recorder, sim):
+        node.wait_ready()
+    predictor.wait_for_log("first rope state received")
+    wait_until_recorded(bag, "/rope/state")  # the recorder hears the sim before the plan
     probe = Probe(ros_context)
     probe.wait_for_subscribers("/rope/action", 3)
     probe.spin_until(lambda: probe.states, what="a rope state")
