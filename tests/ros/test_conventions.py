@@ -208,6 +208,30 @@ def test_the_held_segment_is_latched_and_plans_on_other_segments_are_refused(
     assert sim.stop() == 0 and predictor.stop() == 0
 
 
+def test_a_held_segment_from_a_plain_publisher_is_heard(start_node, checkpoint, ros_context):  # noqa: F811
+    """A robot's controller publishes ``rope/held_segment`` with a default-QoS (volatile) publisher:
+    the predictor's transient-local subscription alone would never match it."""
+    from std_msgs.msg import Int32
+
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    predictor.wait_ready()
+    probe = Probe(ros_context)
+    held = probe.node.create_publisher(Int32, "/rope/held_segment", 10)  # volatile, as `ros2 topic pub` makes it
+    deadline = time.monotonic() + 30
+    while "the sim holds segment 6" not in predictor.log():
+        assert time.monotonic() < deadline, predictor.log()
+        held.publish(Int32(data=6))
+        probe.spin_until(lambda: True)
+        time.sleep(0.2)
+    _feed_until_ready(probe, predictor)
+    probe.wait_for_subscribers("/rope/action", 1)
+    probe.publish_plan([5, 0.0, 0.02])
+    predictor.wait_for_log("action 0 moves segment 5, but the gripper holds segment 6")
+    assert predictor.log().count("the sim holds segment 6") == 1  # the same value again changes nothing
+    assert "incompatible" not in predictor.log().lower()  # no QoS warning for the expected mismatch
+    assert predictor.stop() == 0
+
+
 def test_regrasp_is_explicit_and_published(start_node, ros_context):
     from std_msgs.msg import Int32
 
