@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 
 from ropedreamer_core.messages.codec import ExecutedAction
-from ropedreamer_core.pairing import Dropped, Event, Pairing, Refresh, Start, Step
+from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M, Dropped, Event, Pairing, Refresh, Start, Step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,11 +29,11 @@ class Window:
 class ObservationHistory:
     """Keeps the last ``length`` trajectory steps of the current run."""
 
-    def __init__(self, length: int):
+    def __init__(self, length: int, held_point_tolerance_m: float = HELD_POINT_TOLERANCE_M):
         if length < 1:
             raise ValueError(f"history length must be positive, got {length}")
         self.length = length
-        self._pairing = Pairing()
+        self._pairing = Pairing(held_point_tolerance_m)
         self._states: collections.deque = collections.deque(maxlen=length)
         self._actions: collections.deque = collections.deque(maxlen=max(0, length - 1))
         self._stamp: object = None
@@ -75,6 +75,15 @@ class ObservationHistory:
             elif isinstance(event, Dropped):
                 notes.append(f"dropped: {event.reason}")
         return notes
+
+    @property
+    def held_point_tolerance_m(self) -> float:
+        """The pairing's held-point tolerance [m] (:attr:`Pairing.held_point_tolerance_m`)."""
+        return self._pairing.held_point_tolerance_m
+
+    @held_point_tolerance_m.setter
+    def held_point_tolerance_m(self, value: float) -> None:
+        self._pairing.held_point_tolerance_m = value
 
     @property
     def ready(self) -> bool:

@@ -93,7 +93,10 @@ class Pairing:
     """Feed :meth:`add_state` and :meth:`add_action` in arrival order; each returns the events
     it settles, in order. :meth:`flush` drops what still waits (the end of a bag)."""
 
-    def __init__(self) -> None:
+    def __init__(self, held_point_tolerance_m: float = HELD_POINT_TOLERANCE_M) -> None:
+        self.held_point_tolerance_m = held_point_tolerance_m
+        """The held-point check's tolerance [m]: :data:`HELD_POINT_TOLERANCE_M` for simulated
+        ropes, more for a perception system's noisy ones (``ropedreamer pairing-eval`` measures it)."""
         self._last: np.ndarray | None = None  # the run's last state (L, 3) [m]
         self._stamps: tuple = ()  # (the stamp it entered the run with, its latest stamp)
         self._changes: list[tuple[np.ndarray, object]] = []  # changes waiting for their action
@@ -201,8 +204,9 @@ class Pairing:
         while self._changes:
             positions, stamp = self._changes[0]
             unnamed = [a for a in self._actions if a.result is None]
+            tolerance = self.held_point_tolerance_m
             fits = next(
-                (a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M),
+                (a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= tolerance),
                 None,
             )
             if fits is not None:

@@ -49,7 +49,7 @@ BUGS = (
     Bug(
         "pairing: pair unnamed actions by arrival order alone, no held-point check",
         "ropedreamer_core/pairing.py",
-        "(a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= HELD_POINT_TOLERANCE_M),",
+        "(a for a in unnamed if held_point_miss_m(self._last, positions, a.action) <= tolerance),",
         "iter(unnamed),",
         ("tests/test_bags.py", "tests/test_plans_history.py"),
     ),
@@ -146,6 +146,20 @@ BUGS = (
         '            return [Note("warning", "got a plan before any rope state: no forecast")]',
         'if False:\n            return [Note("warning", "got a plan before any rope state: no forecast")]',
         ("tests/test_forecast_scheduler.py",),
+    ),
+    Bug(
+        "perception: a numbering flip between frames is not undone",
+        "ropedreamer_core/perception.py",
+        "return (reversed_rope, True) if flipped < kept else (rope, False)",
+        "return rope, False",
+        ("tests/test_perception.py", "tests/test_forecast_scheduler.py"),
+    ),
+    Bug(
+        "perception: the state of a settled rope is re-averaged at every frame (a change per frame)",
+        "ropedreamer_core/perception.py",
+        "if self._state is None and len(self._group) >= self.settle_frames:",
+        "if len(self._group) >= self.settle_frames:",
+        ("tests/test_forecast_scheduler.py", "tests/test_perception.py"),
     ),
     Bug(
         "sim: plans longer than max_step_m executed",

@@ -1,0 +1,267 @@
+"""A rope from a perception system, brought to the model's rope: the perception front end.
+
+A tracker gives N points along the rope, in order, at its own spacing, with noise of a few
+millimetres, and sometimes numbered from the other end. The models take L points exactly one
+link length apart (``DESIGN.md``: point i sits i link lengths from end 0). :func:`resample_rope`
+turns the first into the second by arc length; :func:`resample_like` also undoes a numbering
+flip against the previous frame.
+
+Length. The model's rope is (L - 1) link lengths from its first to its last point. A perception
+rope that also includes the far end of the last capsule, L link lengths long, is the same rope:
+its last link is dropped. A rope whose polyline length differs from both by more than
+``length_tolerance`` (relative) is refused with one line that names both lengths. Noise makes a
+polyline longer than the rope (a wiggle per point): with sigma = 2 mm per axis and points 20 mm
+apart about 2%, 10 mm apart about 8%; the default tolerance of 15% leaves room for that.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ropedreamer_core.plans import check_rope_state
+
+DEFAULT_LENGTH_TOLERANCE = 0.15
+"""Relative length difference accepted by :func:`resample_rope` (see the module docstring)."""
+MIN_POINTS = 2
+"""Fewest distinct points a perception rope may have (a polyline needs two)."""
+
+
+def polyline_length_m(points: np.ndarray) -> float:
+    """Length [m] of the polyline through ``points`` ``(N, 3)`` [m]."""
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
+def resample_rope(
+    points: np.ndarray,
+    n_points: int,
+    link_length_m: float,
+    length_tolerance: float = DEFAULT_LENGTH_TOLERANCE,
+) -> np.ndarray:
+    """The model's rope ``(L, 3)`` [m] of a perception rope ``points`` ``(N, 3)`` [m] in order.
+
+    Points are placed at equal arc lengths along the polyline through ``points`` (consecutive
+    repeated points are dropped first), from end 0 to the model rope's far end, then chained
+    so that consecutive points are exactly ``link_length_m`` apart: point i + 1 is one link
+    from point i towards its arc-length position. ``ValueError`` (one line) for non-finite
+    points, fewer than :data:`MIN_POINTS` distinct points, or a length off by more than
+    ``length_tolerance`` from (L - 1) and from L link lengths.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"a perception rope is (N, 3) points, got shape {points.shape}")
+    if not np.isfinite(points).all():
+        raise ValueError("rope holds NaN or inf positions")
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    keep = np.concatenate([[True], steps > 1e-9])  # repeated points carry no arc length
+    points, steps = points[keep], steps[steps > 1e-9]
+    if len(points) < MIN_POINTS:
+        raise ValueError(f"a rope needs at least {MIN_POINTS} distinct points, got {len(points)}")
+    length = float(steps.sum())
+    links = _links_spanned(length, n_points, link_length_m, length_tolerance)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    targets = np.linspace(0.0, length * (n_points - 1) / links, n_points)
+    placed = np.stack([np.interp(targets, arc, points[:, axis]) for axis in range(3)], axis=1)
+    return _chain(placed, link_length_m)
+
+
+def _links_spanned(length_m: float, n_points: int, link_length_m: float, tolerance: float) -> int:
+    """How many link lengths the polyline spans: L - 1, or L (it includes the far capsule end)."""
+    candidates = (n_points - 1, n_points)
+    errors = [abs(length_m / (links * link_length_m) - 1.0) for links in candidates]
+    best = int(np.argmin(errors))
+    if errors[best] > tolerance:
+        model_mm = 1e3 * (n_points - 1) * link_length_m
+        raise ValueError(
+            f"the rope is {1e3 * length_m:.0f} mm long, the model's {model_mm:.0f} mm "
+            f"({n_points} points {1e3 * link_length_m:g} mm apart; tolerance {100 * tolerance:.0f}%)"
+        )
+    return candidates[best]
+
+
+def _chain(placed: np.ndarray, link_length_m: float) -> np.ndarray:
+    """``placed`` ``(L, 3)`` moved so that consecutive points are exactly one link apart."""
+    rope = np.empty_like(placed)
+    rope[0] = placed[0]
+    for i in range(1, len(placed)):
+        towards = placed[i] - rope[i - 1]
+        norm = np.linalg.norm(towards)
+        direction = towards / norm if norm > 1e-12 else (rope[i - 1] - rope[i - 2]) / link_length_m
+        rope[i] = rope[i - 1] + link_length_m * direction
+    return rope
+
+
+def resample_like(
+    points: np.ndarray,
+    previous: np.ndarray | None,
+    n_points: int,
+    link_length_m: float,
+    length_tolerance: float = DEFAULT_LENGTH_TOLERANCE,
+) -> tuple[np.ndarray, bool]:
+    """:func:`resample_rope` of ``points``, numbered as the ``previous`` model rope ``(L, 3)`` was.
+
+    Returns the rope and whether the perception numbered it from the other end this time. Both
+    numberings are resampled (from each end of the polyline) and the one whose mean point
+    distance to ``previous`` is smaller is kept: between two frames of one rope, which moves by
+    at most an action's displacement, the right numbering is the closer one. With ``previous``
+    None the perception's numbering is kept. After a reversal segment u of the perception's
+    numbering is segment L - 1 - u of the model's.
+    """
+    rope = resample_rope(points, n_points, link_length_m, length_tolerance)
+    if previous is None:
+        return rope, False
+    reversed_rope = resample_rope(np.asarray(points)[::-1], n_points, link_length_m, length_tolerance)
+    kept = np.linalg.norm(rope - previous, axis=1).mean()
+    flipped = np.linalg.norm(reversed_rope - previous, axis=1).mean()
+    return (reversed_rope, True) if flipped < kept else (rope, False)
+
+
+SETTLE_TOLERANCE_M = 0.008
+"""Mean point distance [m] below which two frames show one settled rope. Two frames of one rope
+with 2 mm of noise per axis differ by about 4.5 mm on average; an action moves the rope's points
+by about 20 mm on average (``shared/PROBES.md``)."""
+SETTLE_FRAMES = 2
+"""Frames of one settled rope that make it a state: a frame taken while the rope moves has no
+second frame that agrees with it, so it never becomes one."""
+
+
+def mean_distance_m(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean distance [m] between corresponding points of two ropes ``(L, 3)`` [m]."""
+    return float(np.linalg.norm(a - b, axis=1).mean())
+
+
+class PerceptionFrontEnd:
+    """Frames of a tracked rope in, states of the model's rope out (one per settled rope).
+
+    Feed every frame to :meth:`add_frame`, in arrival order. Each frame is resampled onto the
+    model's rope (:func:`resample_like`, its numbering kept as the first frame's). Consecutive
+    frames within ``settle_tolerance_m`` (mean point distance) of the first frame of their group
+    show one settled rope; once ``settle_frames`` of them arrived, their mean (chained to exact
+    link lengths: the noise averaged down) is the rope's state, returned with the stamp of the
+    frame that completed it. Every later frame of the group returns that same state with its own
+    stamp (a republished state: :class:`~ropedreamer_core.pairing.Pairing` takes it as a refresh),
+    so the pairing sees exactly one change per settled rope, however many frames the perception
+    sends. ``ValueError`` (one line) for a frame :func:`resample_rope` refuses.
+    """
+
+    def __init__(
+        self,
+        n_points: int,
+        link_length_m: float,
+        length_tolerance: float = DEFAULT_LENGTH_TOLERANCE,
+        settle_tolerance_m: float = SETTLE_TOLERANCE_M,
+        settle_frames: int = SETTLE_FRAMES,
+    ):
+        if settle_frames < 1:
+            raise ValueError(f"settle_frames must be at least 1, got {settle_frames}")
+        self.n_points, self.link_length_m = n_points, link_length_m
+        self.length_tolerance, self.settle_tolerance_m, self.settle_frames = (
+            length_tolerance,
+            settle_tolerance_m,
+            settle_frames,
+        )
+        self._group: list[np.ndarray] = []  # resampled frames of the current (maybe settled) rope
+        self._state: np.ndarray | None = None  # the current group's state, once settled
+        self._reference: np.ndarray | None = None  # the newest rope, for the numbering
+        self.frames = 0
+        self.flips = 0
+        """Frames numbered from the other end than the first one (and turned round)."""
+
+    def add_frame(self, points: np.ndarray, stamp: object) -> tuple[np.ndarray, object] | None:
+        """A frame ``(N, 3)`` [m] stamped ``stamp``: the state ``(L, 3)`` [m] and stamp it makes, or None."""
+        rope, flipped = resample_like(points, self._reference, self.n_points, self.link_length_m, self.length_tolerance)
+        self.frames += 1
+        self.flips += flipped
+        self._reference = rope
+        if self._group and mean_distance_m(rope, self._group[0]) <= self.settle_tolerance_m:
+            self._group.append(rope)
+        else:  # the rope moved: a new group
+            self._group, self._state = [rope], None
+        if self._state is None and len(self._group) >= self.settle_frames:
+            self._state = _chain(np.mean(self._group, axis=0), self.link_length_m)
+        return None if self._state is None else (self._state, stamp)
+
+
+ROPE_INPUTS = ("auto", "exact", "perception")
+"""How a node takes the ropes it receives (:class:`RopeInput`)."""
+EXACT_LINK_TOLERANCE = 0.01
+"""Relative link-length error up to which ``auto`` takes a rope of L points as exact (a
+simulator's or an exact tracker's): its points are used as they are."""
+PERCEPTION_HELD_POINT_TOLERANCE_M = 0.010
+"""The held-point check's tolerance [m] for perceived ropes (``ropedreamer pairing-eval``: with
+2 mm of noise, 36 points and 3 frames per settled rope, 4 mm drops 163 of 400 steps, 8 mm 3, 10
+and 12 mm 1-3, none mis-paired)."""
+
+
+class RopeInput:
+    """The ropes a node receives, as the model's ropes: exact ones as they are, others perceived.
+
+    ``mode`` (one of :data:`ROPE_INPUTS`): ``exact`` takes ropes of exactly L points within
+    ``link_tolerance`` of the link length (:func:`~ropedreamer_core.plans.check_rope_state`) and
+    refuses others; ``perception`` sends every rope through a :class:`PerceptionFrontEnd`;
+    ``auto`` takes a rope of L points within :data:`EXACT_LINK_TOLERANCE` as exact and sends
+    every other rope through the front end. :meth:`state` returns the state a rope makes (or
+    None: a frame of a rope that has not settled yet, or a state already made) and whether it
+    was perceived; ``ValueError`` (one line) for a rope neither path takes.
+    """
+
+    def __init__(
+        self,
+        n_points: int,
+        link_length_m: float,
+        mode: str = "auto",
+        link_tolerance: float = 0.1,
+        length_tolerance: float = DEFAULT_LENGTH_TOLERANCE,
+        settle_frames: int = SETTLE_FRAMES,
+        settle_tolerance_m: float = SETTLE_TOLERANCE_M,
+    ):
+        if mode not in ROPE_INPUTS:
+            raise ValueError(f"rope input must be one of {', '.join(ROPE_INPUTS)}, got {mode!r}")
+        self.n_points, self.link_length_m, self.mode, self.link_tolerance = (
+            n_points,
+            link_length_m,
+            mode,
+            link_tolerance,
+        )
+        self.front_end = PerceptionFrontEnd(
+            n_points, link_length_m, length_tolerance, settle_tolerance_m, settle_frames
+        )
+
+    def _exact(self, points: np.ndarray, tolerance: float) -> np.ndarray:
+        return check_rope_state(points, self.n_points, self.link_length_m, tolerance)
+
+    def _is_exact(self, points: np.ndarray) -> bool:
+        try:
+            self._exact(points, EXACT_LINK_TOLERANCE)
+        except ValueError:
+            return False
+        return True
+
+    def state(self, points: np.ndarray, stamp: object) -> tuple[tuple[np.ndarray, object] | None, bool]:
+        """The ``(rope (L, 3) [m], stamp)`` a rope ``points`` ``(N, 3)`` [m] makes, or None; and whether perceived."""
+        points = np.asarray(points, dtype=np.float64)
+        if self.mode == "exact":
+            return (self._exact(points, self.link_tolerance), stamp), False
+        if self.mode == "auto" and self._is_exact(points):
+            return (points, stamp), False
+        return self.front_end.add_frame(points, stamp), True
+
+    @classmethod
+    def from_settings(cls, n_points: int, link_length_m: float, settings, link_tolerance: float) -> RopeInput:
+        """From a node's :class:`~ropedreamer_core.node_settings.RopeInputSettings` and ``link_tolerance``."""
+        return cls(
+            n_points,
+            link_length_m,
+            settings.rope_input,
+            link_tolerance,
+            settings.length_tolerance,
+            settle_frames=settings.perception_frames,
+        )
+
+    def goal(self, points: np.ndarray) -> np.ndarray:
+        """A goal rope ``(N, 3)`` [m] as the model's rope ``(L, 3)`` [m] (one frame: no settling)."""
+        points = np.asarray(points, dtype=np.float64)
+        if self.mode == "exact":
+            return self._exact(points, self.link_tolerance)
+        if self.mode == "auto" and self._is_exact(points):
+            return points
+        return resample_rope(points, self.n_points, self.link_length_m, self.front_end.length_tolerance)
