@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP
+from ropedreamer_core.perception import DEFAULT_LENGTH_TOLERANCE, ROPE_INPUTS, SETTLE_FRAMES
 from ropedreamer_core.planning.cem import PlannerConfig
 from ropedreamer_core.settings import setting, yaml_section
 from ropedreamer_core.sim.scene import MIN_SEGMENTS, RopeSceneConfig
@@ -26,6 +27,29 @@ class PlanLimits:
 
     max_step_m: float = setting(0.1, "longest accepted action displacement [m]", low=0.0, high=10.0, runtime=True)
     max_plan_actions: int = setting(1000, "longest accepted plan [actions]", low=1, high=1_000_000, runtime=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class RopeInputSettings:
+    """How the predictor and the planner take the ropes they receive
+    (:class:`~ropedreamer_core.perception.RopeInput`)."""
+
+    rope_input: str = setting(
+        "auto",
+        "how ropes are taken: auto (L points one link length +-1% apart as they are, any other rope through the "
+        "perception front end: resampled by arc length, settled over perception_frames, renumbered), exact "
+        "(L points within link_tolerance, else refused) or perception (every rope through the front end)",
+        choices=ROPE_INPUTS,
+    )
+    length_tolerance: float = setting(
+        DEFAULT_LENGTH_TOLERANCE,
+        "relative rope-length difference accepted from a perception system's rope",
+        low=0.0,
+        high=1.0,
+    )
+    perception_frames: int = setting(
+        SETTLE_FRAMES, "frames of one settled rope that make a perceived rope a state", low=1, high=100
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,8 +76,9 @@ class PredictorSettings:
     horizon: int = setting(HORIZON, "forecast steps per plan (a longer plan is cut)", low=1, high=10_000, runtime=True)
     warmup: int = setting(WARMUP, "observed steps filtered into the latent state", low=1, high=1000)
     limits: PlanLimits = dataclasses.field(default_factory=PlanLimits)
+    ropes: RopeInputSettings = dataclasses.field(default_factory=RopeInputSettings)
     link_tolerance: float = setting(
-        0.1, "relative link-length error accepted in rope/state", low=0.0, high=1.0, runtime=True
+        0.1, "relative link-length error accepted in rope/state (rope_input exact)", low=0.0, high=1.0, runtime=True
     )
     stale_after_s: float = setting(
         5.0, "warn when the newest state is older than this at a plan [s]", low=0.0, runtime=True
@@ -91,7 +116,10 @@ class PlannerNodeSettings:
         5.0, "replan when no row of the plan executed for this long [s]", low=0.1, runtime=True
     )
     warmup: int = setting(WARMUP, "observed steps filtered into the model's state", low=1, high=1000)
-    link_tolerance: float = setting(0.1, "relative link-length error accepted in states and goals", low=0.0, high=1.0)
+    ropes: RopeInputSettings = dataclasses.field(default_factory=RopeInputSettings)
+    link_tolerance: float = setting(
+        0.1, "relative link-length error accepted in states and goals (rope_input exact)", low=0.0, high=1.0
+    )
     threads: int = setting(2, "inference threads", low=1, high=256)
     frame_id: str = setting("world", "frame of the plan markers")
 

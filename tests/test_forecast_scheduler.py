@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from ropedreamer_core.messages.codec import ExecutedAction
+from ropedreamer_core.perception import RopeInput
 from ropedreamer_core.runtime.forecast_scheduler import (
     BEFORE_FORECAST,
     BEFORE_START,
@@ -197,11 +198,13 @@ def test_a_start_older_than_the_windows_kept_gets_no_forecast():
 
 
 def test_a_plan_before_any_state_is_refused_and_bad_input_raises():
-    s = scheduler()
+    s = scheduler(ropes=RopeInput(POINTS, 0.01, "exact"))
     assert plan(s, "A", 1, now=0.0) == [Note("warning", "got a plan before any rope state: no forecast")]
     assert s.next_work() is None
     with pytest.raises(ValueError, match="link 0 is 20.0 mm long, not 10 mm"):
         s.on_state(rope_at(0) * [2, 1, 1], 0, now=0.0)
+    with pytest.raises(ValueError, match="the rope is 60 mm long, the model's 30 mm"):  # auto: perceived, too long
+        scheduler().on_state(rope_at(0) * [2, 1, 1], 0, now=0.0)
     with pytest.raises(ValueError, match="segment 7 is not an integer in \\[0, 3\\]"):
         s.on_executed(None, ExecutedAction(np.array([7, 0.0, 0.0])), now=0.0)
     s.max_plan_actions = 2  # a runtime parameter change
@@ -290,3 +293,28 @@ def test_a_newest_map_keeps_only_the_newest_entries():
     assert m.count("e") == 1 and m.count("e") == 2 and list(m) == ["a", "d", "e"]
     m.capacity = 1
     assert m.put("f", 0) == ["a", "d", "e"] and dict(m) == {"f": 0}
+
+
+def test_perceived_ropes_settle_into_one_state_each_and_pair_with_bare_actions():
+    s = scheduler()  # rope_input auto: ropes of another point count go through the perception front end
+    rng = np.random.default_rng(0)
+
+    def frames(k: int, count: int, reverse: bool = False) -> list:
+        """``count`` frames of rope ``k`` as a 3-point tracker with 0.5 mm of noise sends them."""
+        decisions = []
+        for i in range(count):
+            tracker = np.linspace(rope_at(k)[0], rope_at(k)[-1], 3) + rng.normal(0.0, 0.0005, (3, 3))
+            decisions += s.on_state(tracker[::-1] if reverse else tracker, (k, i), now=float(k))
+        return decisions
+
+    assert frames(0, 1) == [] and not s.history.ready  # one frame: the rope may still be moving
+    assert frames(0, 2)[0] == FIRST and s.history.ready  # the second frame settles it
+    s.on_executed(None, ExecutedAction(np.array(ACTION, dtype=float)), now=0.5)  # bare: no stamps, no plan
+    frames(1, 3, reverse=True)  # numbered from the other end this time
+    window = s.history.window()
+    assert s.history.steps == 1 and window.actions.tolist() == [ACTION]  # one step per settled rope
+    assert s.ropes.front_end.flips == 3 and s.history.held_point_tolerance_m > 0.004
+    assert 1e3 * np.abs(window.states[-1] - rope_at(1)).max() < 2.0  # renumbered: point 0 is end 0 again
+    assert np.allclose(np.linalg.norm(np.diff(window.states[-1], axis=0), axis=1), 0.01)
+    # from the settled state, stamped with its newest frame
+    assert summary(plan(s, "P", 2, now=1.5)) == [("forecast", "P", 2, (1, 2))]

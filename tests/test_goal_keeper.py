@@ -212,3 +212,16 @@ def test_nothing_is_requested_before_the_held_segment_and_a_rope():
     assert keeper.on_goal(GOAL, now=0.1) == [Status("goal 1 received")] and keeper.tick(now=0.2) == []  # no rope
     (request,) = keeper.on_state(rope(0.0), 0.0, now=0.3)
     assert_request(request, [rope(0.0)], GOAL, max_actions=100, reset=True)
+
+
+def test_without_a_published_held_segment_the_executed_actions_say_which_one_is_held():
+    keeper = GoalKeeper(warmup=5)
+    keeper.on_state(rope(0.0), 0.0, now=0.0)
+    assert keeper.on_goal(GOAL, now=0.1) == [Status("goal 1 received")]  # no held segment yet: no request
+    bare = ExecutedAction(np.array([2, 0.0, 0.01]))  # a robot's controller: [segment, dx, dy], no labels
+    keeper.on_executed(bare, now=0.2)
+    (request,) = keeper.on_state(rope(0.01), 1.0, now=0.3)
+    assert request.held_segment == 2
+    keeper.on_held_segment(HELD, now=0.4)  # rope/held_segment wins from now on
+    keeper.on_executed(ExecutedAction(np.array([2, 0.0, 0.01])), now=0.5)
+    assert keeper.held_segment == HELD

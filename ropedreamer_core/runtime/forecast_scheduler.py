@@ -37,7 +37,8 @@ import numpy as np
 
 from ropedreamer_core.history import ObservationHistory, Window
 from ropedreamer_core.messages.codec import ExecutedAction
-from ropedreamer_core.plans import check_rope_state, parse_action_plan, plan_id
+from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
+from ropedreamer_core.plans import parse_action_plan, plan_id
 
 RECENT_WINDOWS = 8
 """Windows kept (and their beliefs) for plans whose start overtook them."""
@@ -157,10 +158,14 @@ class ForecastScheduler:
         max_plan_actions: int,
         link_tolerance: float,
         stale_after_s: float,
+        ropes: RopeInput | None = None,
     ):
         self.n_points, self.link_length_m = n_points, link_length_m
         self.horizon, self.max_step_m, self.max_plan_actions = horizon, max_step_m, max_plan_actions
-        self.link_tolerance, self.stale_after_s = link_tolerance, stale_after_s
+        self.stale_after_s = stale_after_s
+        self.ropes = ropes or RopeInput(n_points, link_length_m)
+        """How rope states are taken (exact or perceived); its ``link_tolerance`` is this one's."""
+        self.ropes.link_tolerance = link_tolerance
         self.history = ObservationHistory(warmup)
         self.held_segment: int | None = None  # None: not heard yet
         self.superseded = 0  # plans replaced before their forecast ran
@@ -179,10 +184,24 @@ class ForecastScheduler:
         self._running: tuple[str, int, float] | None = None  # plan, row, ``now`` of the newest executed action
         self._queued: Forecast | None = None  # the next forecast
 
+    @property
+    def link_tolerance(self) -> float:
+        """Relative link-length error accepted in an exact rope state (a runtime limit)."""
+        return self.ropes.link_tolerance
+
+    @link_tolerance.setter
+    def link_tolerance(self, value: float) -> None:
+        self.ropes.link_tolerance = value
+
     # ------------------------------------------------------------------ executor thread
     def on_state(self, positions: np.ndarray, stamp: object, now: float) -> list[Decision]:
         """A rope state ``(L, 3)`` [m] stamped ``stamp`` (any hashable); ``ValueError`` when it fails the checks."""
-        positions = check_rope_state(positions, self.n_points, self.link_length_m, self.link_tolerance)
+        made, perceived = self.ropes.state(positions, stamp)
+        if perceived:  # a perception system's noisy ropes: the held point is known to a few mm only
+            self.history.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M
+        if made is None:
+            return []  # a frame of a rope that has not settled yet
+        positions, stamp = made
         decisions = (
             [] if self.history.ready else [Note("info", "first rope state received: forecasting plans from now on")]
         )

@@ -27,6 +27,7 @@ import numpy as np
 from ropedreamer_core.evaluation.metrics import rmse_mm
 from ropedreamer_core.history import ObservationHistory
 from ropedreamer_core.messages.codec import ExecutedAction
+from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
 
 if TYPE_CHECKING:
     from ropedreamer_core.planning.cem import Plan
@@ -107,8 +108,11 @@ class GoalKeeper:
         max_actions: int = 100,
         publish: str = "first",
         plan_timeout_s: float = 5.0,
+        ropes: RopeInput | None = None,
     ):
         self.history = ObservationHistory(warmup)
+        self.ropes = ropes
+        """How states and goals are taken (exact or perceived); None: they come checked."""
         self.goal_tolerance_m = goal_tolerance_m
         """RMSE to the goal that counts as reached [m]."""
         self.max_actions = max_actions
@@ -118,6 +122,8 @@ class GoalKeeper:
         self.plan_timeout_s = plan_timeout_s
         """Plan again when no row of the awaited plan executed for this long [s]."""
         self.held_segment: int | None = None
+        """The segment plans move: from ``rope/held_segment``, else from the newest executed action."""
+        self._held_published = False  # heard on rope/held_segment: the actions no longer say
         self.goal: np.ndarray | None = None
         """The current goal ``(L, 3)`` [m]; None when there is none or it ended."""
         self.goals = 0
@@ -132,21 +138,35 @@ class GoalKeeper:
 
     # ------------------------------------------------------------------------------ events
     def on_goal(self, goal: np.ndarray, now: float) -> list[Decision]:
-        """A checked goal rope ``(L, 3)`` [m]: it replaces the current one."""
+        """A goal rope: it replaces the current one. ``(L, 3)`` [m], or any rope :attr:`ropes`
+        takes (``ValueError`` for one it refuses)."""
+        goal = self.ropes.goal(goal) if self.ropes is not None else goal
         self.goal, self.used, self.sent, self.awaiting, self._fresh = goal, 0, 0, None, True
         self.goals += 1
         return [Status(f"goal {self.goals} received")] + self._decide(now)
 
     def on_held_segment(self, segment: int, now: float) -> list[Decision]:
-        self.held_segment = segment
+        """The segment the gripper holds, from ``rope/held_segment``: it wins over the actions'."""
+        self.held_segment, self._held_published = segment, True
         return self._decide(now)
 
     def on_state(self, positions: np.ndarray, stamp: object, now: float) -> list[Decision]:
-        """A checked rope state ``(L, 3)`` [m] with its stamp."""
+        """A rope state with its stamp: ``(L, 3)`` [m], or any rope :attr:`ropes` takes
+        (``ValueError`` for one it refuses; a perceived rope makes a state once it settled)."""
+        if self.ropes is not None:
+            made, perceived = self.ropes.state(positions, stamp)
+            if perceived:  # a perception system's noisy ropes: the held point is known to a few mm only
+                self.history.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M
+            if made is None:
+                return []
+            positions, stamp = made
         notes = [Note(text) for text in self.history.add_state(positions, stamp)]
         return notes + self._arrived(stamp, now)
 
     def on_executed(self, executed: ExecutedAction, now: float) -> list[Decision]:
+        """An executed action; until ``rope/held_segment`` is heard, its segment is the held one."""
+        if not self._held_published:
+            self.held_segment = int(executed.action[0])
         decisions: list[Decision] = [Note(text) for text in self.history.add_action(executed)]
         awaited = self.awaiting
         if awaited is None:

@@ -22,7 +22,10 @@ rope_predictor:
     warmup: 5               # observed steps filtered into the latent state
     max_step_m: 0.1         # longest accepted action displacement [m] (runtime)
     max_plan_actions: 1000  # longest accepted plan [actions] (runtime)
-    link_tolerance: 0.1     # relative link-length error accepted in rope/state (runtime)
+    rope_input: auto        # how ropes are taken: auto (L points one link length +-1% apart as they are, any other rope through the perception front end: resampled by arc length, settled over perception_frames, renumbered), exact (L points within link_tolerance, else refused) or perception (every rope through the front end) (auto or exact or perception)
+    length_tolerance: 0.15  # relative rope-length difference accepted from a perception system's rope
+    perception_frames: 2    # frames of one settled rope that make a perceived rope a state
+    link_tolerance: 0.1     # relative link-length error accepted in rope/state (rope_input exact) (runtime)
     stale_after_s: 5.0      # warn when the newest state is older than this at a plan [s] (runtime)
     inference: fast         # forecast path: fast (native kernel, fp16 weights, within 0.5 mm) or eager (fp32 PyTorch reference) (fast or eager)
     threads: 2              # inference threads (the fast kernel runs RopeDreamer-Res's two chains on 2)
@@ -44,6 +47,9 @@ rope_planner:
     publish: first          # what to publish per decision (first or whole) (runtime)
     plan_timeout_s: 5.0     # replan when no row of the plan executed for this long [s] (runtime)
     warmup: 5               # observed steps filtered into the model's state
-    link_tolerance: 0.1     # relative link-length error accepted in states and goals
+    rope_input: auto        # how ropes are taken: auto (L points one link length +-1% apart as they are, any other rope through the perception front end: resampled by arc length, settled over perception_frames, renumbered), exact (L points within link_tolerance, else refused) or perception (every rope through the front end) (auto or exact or perception)
+    length_tolerance: 0.15  # relative rope-length difference accepted from a perception system's rope
+    perception_frames: 2    # frames of one settled rope that make a perceived rope a state
+    link_tolerance: 0.1     # relative link-length error accepted in states and goals (rope_input exact)
     threads: 2              # inference threads
     frame_id: world         # frame of the plan markers

@@ -30,7 +30,6 @@ import threading
 import time
 from typing import Callable
 
-import numpy as np
 import torch
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
@@ -46,8 +45,8 @@ from ropedreamer_core.messages.codec import (
     encode_plan_markers,
 )
 from ropedreamer_core.node_settings import PlannerNodeSettings
+from ropedreamer_core.perception import RopeInput
 from ropedreamer_core.planning.cem import CEMPlanner
-from ropedreamer_core.plans import check_rope_state
 from ropedreamer_core.runtime.goal_keeper import Decision, GoalKeeper, PlanRequest, PublishPlan, Status
 from ropedreamer_core.settings import build, ros_params
 from ropedreamer_ros.parameters import declare
@@ -65,7 +64,7 @@ class PlannerNode(Node):
     def __init__(self) -> None:
         super().__init__("rope_planner")
         p = declare(self, PARAMS, lambda name, value: setattr(self.keeper, name, value))  # the runtime ones
-        self.link_tolerance, self.frame_id = p["link_tolerance"], p["frame_id"]
+        self.frame_id = p["frame_id"]
         torch.set_num_threads(p["threads"])  # the worker thread inherits it
         checkpoint, _ = load_node_checkpoint(p["checkpoint"])
         try:
@@ -75,8 +74,11 @@ class PlannerNode(Node):
         forecaster = checkpoint.forecaster("fast")
         self.n_points, self.link_length_m = forecaster.n_segments, forecaster.link_length_m
         self.planner = CEMPlanner(forecaster, config)  # compiles the batched fast path here
+        ropes = RopeInput.from_settings(
+            self.n_points, self.link_length_m, build(PlannerNodeSettings, p).ropes, p["link_tolerance"]
+        )
         self.keeper = GoalKeeper(
-            p["warmup"], p["goal_tolerance_m"], p["max_actions"], p["publish"], p["plan_timeout_s"]
+            p["warmup"], p["goal_tolerance_m"], p["max_actions"], p["publish"], p["plan_timeout_s"], ropes
         )
         self.lock = threading.Lock()  # the keeper is fed by the executor's callbacks and by the worker
         self.closed = False
@@ -96,26 +98,28 @@ class PlannerNode(Node):
         subscribe_latched(self, PoseArray, i.GOAL, self.on_goal, raw=True)  # last: the readiness endpoint
         self.get_logger().info(f"planning with {checkpoint.name} ({forecaster.description}): waiting for a goal")
 
-    def _rope(self, data: bytes, topic: Topic) -> tuple[np.ndarray, object] | None:
-        """Return the checked rope points ``(L, 3)`` [m] of PoseArray bytes and their stamp (None, logged, if bad)."""
-        try:
-            message = decode_pose_array(data)
-            positions = check_rope_state(message.positions, self.n_points, self.link_length_m, self.link_tolerance)
-        except ValueError as error:
-            what = "goal" if topic is interfaces.GOAL else "state"
-            self.get_logger().warning(f"ignored a {what} on {self.resolve_topic_name(topic.name)}: {error}")
-            return None
-        return positions, message.stamp
-
     def on_goal(self, data: bytes) -> None:
-        received = self._rope(data, interfaces.GOAL)
-        if received is not None:
-            self._feed(self.keeper.on_goal, received[0])
+        self._feed_rope(data, interfaces.GOAL, lambda rope, _stamp, now: self.keeper.on_goal(rope, now))
 
     def on_state(self, data: bytes) -> None:
-        received = self._rope(data, interfaces.STATE)
-        if received is not None:
-            self._feed(self.keeper.on_state, *received)
+        self._feed_rope(data, interfaces.STATE, self.keeper.on_state)
+
+    def _feed_rope(self, data: bytes, topic: Topic, event: Callable[..., list[Decision]]) -> None:
+        """Decode PoseArray bytes and hand the rope and its stamp to ``event``.
+
+        A rope the keeper refuses (``ValueError``) is logged with the reason.
+        """
+        with self.lock:
+            if self.closed:
+                return
+            try:
+                message = decode_pose_array(data)
+                decisions = event(message.positions, message.stamp, time.monotonic())
+            except ValueError as error:
+                what = "goal" if topic is interfaces.GOAL else "state"
+                self.get_logger().warning(f"ignored a {what} on {self.resolve_topic_name(topic.name)}: {error}")
+                return
+            self._carry_out(decisions)
 
     def on_executed(self, data: bytes) -> None:
         try:
@@ -145,18 +149,22 @@ class PlannerNode(Node):
         with self.lock:
             if self.closed:
                 return
-            for decision in event(*args, time.monotonic()):
-                if isinstance(decision, PlanRequest):
-                    self.requests.put(decision)
-                elif isinstance(decision, PublishPlan):
-                    self.action_pub.publish(encode_action_plan(decision.rows, f"plan {decision.plan_id}"))
-                    markers = encode_plan_markers(decision.goal, decision.expected, stamp_of(self), self.frame_id)
-                    self.marker_pub.publish(markers)
-                elif isinstance(decision, Status):
-                    self.get_logger().info(decision.text)
-                    self.status_pub.publish(String(data=decision.text))
-                else:  # a Note: what the history could not pair
-                    self.get_logger().warning(decision.text)
+            self._carry_out(event(*args, time.monotonic()))
+
+    def _carry_out(self, decisions: list[Decision]) -> None:
+        """Publish, log or queue for the worker what the keeper decided (called with the lock held)."""
+        for decision in decisions:
+            if isinstance(decision, PlanRequest):
+                self.requests.put(decision)
+            elif isinstance(decision, PublishPlan):
+                self.action_pub.publish(encode_action_plan(decision.rows, f"plan {decision.plan_id}"))
+                markers = encode_plan_markers(decision.goal, decision.expected, stamp_of(self), self.frame_id)
+                self.marker_pub.publish(markers)
+            elif isinstance(decision, Status):
+                self.get_logger().info(decision.text)
+                self.status_pub.publish(String(data=decision.text))
+            else:  # a Note: what the history could not pair
+                self.get_logger().warning(decision.text)
 
     def close(self) -> None:
         """Stop the worker (after the decision it runs, whose outcome is dropped)."""

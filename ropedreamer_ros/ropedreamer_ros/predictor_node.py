@@ -41,8 +41,9 @@ from ropedreamer_core.messages.codec import (
     encode_plan_record,
 )
 from ropedreamer_core.node_settings import PredictorSettings
+from ropedreamer_core.perception import RopeInput
 from ropedreamer_core.runtime.forecast_scheduler import Decision, Filtering, Forecast, ForecastScheduler, Superseded
-from ropedreamer_core.settings import ros_params
+from ropedreamer_core.settings import build, ros_params
 from ropedreamer_ros.parameters import declare
 from ropedreamer_ros.runner import load_node_checkpoint, run
 from ropedreamer_ros.topics import qos_of, subscribe_latched
@@ -61,7 +62,11 @@ class PredictorNode(Node):
         self.forecaster = checkpoint.forecaster(p["inference"])  # the fast path is built and warmed up here
         self.get_logger().info(f"forecasts through {self.forecaster.description}")
         f, self.frame_id = self.forecaster, p["frame_id"]
-        self.scheduler = ForecastScheduler(f.n_segments, f.link_length_m, **{name: p[name] for name in LIMITS})
+        ropes = RopeInput.from_settings(
+            f.n_segments, f.link_length_m, build(PredictorSettings, p).ropes, p["link_tolerance"]
+        )
+        limits = {name: p[name] for name in LIMITS}
+        self.scheduler = ForecastScheduler(f.n_segments, f.link_length_m, ropes=ropes, **limits)
         self._wake = threading.Condition()  # held around every scheduler call; wakes the worker
         self._stopping = False
         self._worker = threading.Thread(target=self._forecast_worker, name="rope-forecasts", daemon=True)

@@ -12,7 +12,13 @@ import pytest
 import torch
 
 from ropedreamer_core.bags.reader import pair_transitions, read_rope_bag
-from ropedreamer_core.messages.codec import decode_forecast, decode_pose_array, encode_action_plan, encode_pose_array
+from ropedreamer_core.messages.codec import (
+    Stamp,
+    decode_forecast,
+    decode_pose_array,
+    encode_action_plan,
+    encode_pose_array,
+)
 from ropedreamer_core.models.checkpoint import save_checkpoint
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
@@ -267,7 +273,7 @@ def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, 
         probe.publish_plan(values)
     good = encode_pose_array(probe.states[-1].positions)
     bad_states = [
-        encode_pose_array(np.zeros((SEGMENTS - 1, 3))),  # wrong number of poses
+        encode_pose_array(np.zeros((SEGMENTS - 1, 3))),  # one point, repeated
         encode_pose_array(np.full((SEGMENTS, 3), np.nan)),  # NaN
         encode_pose_array(np.cumsum(np.full((SEGMENTS, 3), 0.02), axis=0)),  # links 35 mm long
     ]
@@ -303,7 +309,7 @@ def test_bad_input_is_logged_and_the_nodes_keep_serving(start_node, checkpoint, 
         publisher.publish(data)
     for message in (
         list(bad_plans)
-        + ["needs 10 points", "NaN or inf positions", "not 10 mm"]
+        + ["at least 2 distinct points, got 1", "NaN or inf positions", "mm long, the model's 90 mm"]
         + list(bad_executed)
         + list(truncated)
     ):
@@ -329,3 +335,51 @@ def test_predictor_without_a_usable_checkpoint_exits_non_zero(start_node, tmp_pa
         node = start_node("predictor", checkpoint=path)
         assert node.process.wait(60) == 1
         assert message in node.log() and "Traceback" not in node.log()
+
+
+def test_a_robots_perception_and_controller_drive_the_predictor_without_the_sim(start_node, checkpoint, ros_context):
+    """What a robot sends: ropes of fewer points than the model's, 1 mm of noise, three frames per
+    settled rope, sometimes numbered from the other end, and bare executed actions (no labels)."""
+    from std_msgs.msg import Int32
+
+    from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator
+
+    sim = RopeSimulator(RopeSceneConfig(n_segments=SEGMENTS, link_length_m=LINK_M))
+    sim.grasp(4)
+    rng = np.random.default_rng(0)
+    actions = [np.array([4, 0.02 * np.cos(h), 0.02 * np.sin(h)]) for h in rng.uniform(0, 2 * np.pi, 6)]
+    ropes = [sim.points()]
+    for action in actions:
+        sim.apply_action(int(action[0]), float(action[1]), float(action[2]))
+        ropes.append(sim.points())
+
+    predictor = start_node("predictor", checkpoint=str(checkpoint))
+    predictor.wait_ready()
+    probe = Probe(ros_context)
+    held = probe.node.create_publisher(Int32, "/rope/held_segment", 10)
+    probe.wait_for_subscribers("/rope/state", 2)
+    probe.wait_for_subscribers("/rope/executed_action", 2)
+    stamp = 0
+    for k, rope in enumerate(ropes):
+        for frame in range(3):
+            arc = np.linspace(0.0, 1.0, 6)  # 6 points along the 10-point rope
+            points = np.stack([np.interp(arc, np.linspace(0, 1, SEGMENTS), rope[:, a]) for a in range(3)], axis=1)
+            points += rng.normal(0.0, 0.001, points.shape)
+            stamp += 1
+            probe.fake_states.publish(encode_pose_array(points[::-1] if k == 3 else points, stamp=Stamp(stamp, 0)))
+            held.publish(Int32(data=4))
+            probe.spin_until(lambda: True)
+            time.sleep(0.05)
+        if k < len(actions):
+            probe.fake_executed.publish(encode_action_plan(actions[k][None]))  # bare [segment, dx, dy]
+            time.sleep(0.05)
+    predictor.wait_for_log("the sim holds segment 4")
+    probe.wait_for_subscribers("/rope/action", 1)
+    probe.publish_plan([4, 0.02, 0.0, 4, 0.0, 0.02])
+    probe.spin_until(lambda: probe.forecasts, what="a forecast from perceived ropes")
+    _, forecast = probe.forecasts[0]
+    assert forecast.positions.shape == (2, SEGMENTS, 3)  # at the model's points, not the tracker's
+    assert forecast.stamp == Stamp(stamp, 0)  # from the newest frame of the newest settled rope
+    log = predictor.log()
+    assert "dropped" not in log and "history restarted" not in log and "ignored" not in log, log
+    assert predictor.stop() == 0

@@ -62,12 +62,10 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
         goals.publish(encode_pose_array(points))
         probe.spin_until(lambda: True)
 
-    publish(goal[:10])  # the wrong number of points
-    planner.wait_for_log("needs 70 points, got 10")
-    stretched = goal.copy()
-    stretched[40:] += [0.0, 0.01, 0.0]  # one link 14 mm long
-    publish(stretched)
-    planner.wait_for_log("link 39 is")
+    publish(goal[:10])  # 10 of its 70 points: taken as a perceived rope, far too short
+    planner.wait_for_log("the rope is 90 mm long, the model's 690 mm")
+    publish(goal * [1.5, 1.5, 1.0])  # every link 15 mm long: too long for the model's rope
+    planner.wait_for_log("mm long, the model's 690 mm (70 points 10 mm apart; tolerance 15%)")
     broken = goal.copy()
     broken[5, 1] = np.nan
     publish(broken)
