@@ -29,14 +29,10 @@ def _goal() -> tuple[np.ndarray, np.ndarray]:
     return start, sim.points()
 
 
-def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_node, ros_context):
-    from geometry_msgs.msg import PoseArray
-    from rclpy.qos import DurabilityPolicy, QoSProfile
+def _sim_planner_and_probe(start_node, ros_context):
+    """The sim holding segment 35 and a small, quick planner, both ready; the probe; the status lines it receives."""
     from std_msgs.msg import String
 
-    start, goal = _goal()
-    start_mm = float(rmse_mm(start, goal))
-    assert start_mm > 30  # a goal worth planning for
     sim = start_node("sim", grasp_segment=HELD, state_rate_hz=1.0)
     planner = start_node(
         "planner", samples=64, horizon=4, iterations=2, time_budget_s=1.0, max_actions=8, goal_tolerance_m=0.01
@@ -46,6 +42,17 @@ def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_
     probe = Probe(ros_context)
     statuses: list[str] = []
     probe.node.create_subscription(String, "/rope/plan/status", lambda m: statuses.append(m.data), 10)
+    return sim, planner, probe, statuses
+
+
+def test_the_planner_refuses_bad_goals_then_closes_the_loop_to_a_good_one(start_node, ros_context):
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+
+    start, goal = _goal()
+    start_mm = float(rmse_mm(start, goal))
+    assert start_mm > 30  # a goal worth planning for
+    sim, planner, probe, statuses = _sim_planner_and_probe(start_node, ros_context)
     labels: list[str] = []
     probe.node.create_subscription(
         probe.Float64MultiArray, "/rope/executed_action", lambda m: labels.append(m.layout.dim[0].label), 100
@@ -112,18 +119,9 @@ def test_a_goal_from_a_plain_publisher_is_heard_and_reached(start_node, ros_cont
     """A goal from a default-QoS publisher (a first script, ``ros2 topic pub``: volatile, which a
     transient-local subscription alone never matches) is planned for as a latched one is."""
     from geometry_msgs.msg import PoseArray
-    from std_msgs.msg import String
 
     _, goal = _goal()
-    sim = start_node("sim", grasp_segment=HELD, state_rate_hz=1.0)
-    planner = start_node(
-        "planner", samples=64, horizon=4, iterations=2, time_budget_s=1.0, max_actions=8, goal_tolerance_m=0.01
-    )
-    sim.wait_ready()
-    planner.wait_ready(timeout_s=120)
-    probe = Probe(ros_context)
-    statuses: list[str] = []
-    probe.node.create_subscription(String, "/rope/plan/status", lambda m: statuses.append(m.data), 10)
+    sim, planner, probe, statuses = _sim_planner_and_probe(start_node, ros_context)
     plans: list[str] = []
     probe.node.create_subscription(
         probe.Float64MultiArray, "/rope/action", lambda m: plans.append(m.layout.dim[0].label), 10
