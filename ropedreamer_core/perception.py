@@ -115,10 +115,13 @@ def resample_like(
     return (reversed_rope, True) if flipped < kept else (rope, False)
 
 
-SETTLE_TOLERANCE_M = 0.008
-"""Mean point distance [m] below which two frames show one settled rope. Two frames of one rope
-with 2 mm of noise per axis differ by about 4.5 mm on average; an action moves the rope's points
-by about 20 mm on average (``shared/PROBES.md``)."""
+SETTLE_TOLERANCE_M = 0.020
+"""Largest :func:`settle_distance_m` [m] between two frames of one settled rope. With 2 mm of noise
+per axis two frames of one rope are about 8 mm apart by that measure; an action moves the held
+point 50 mm and its neighbours nearly as far, about 40 mm by that measure, even when the rest of
+the rope stays put (so a mean over all points, often under 8 mm, cannot tell them apart)."""
+SETTLE_POINTS = 5
+"""How many of the most-moved points :func:`settle_distance_m` averages."""
 SETTLE_FRAMES = 2
 """Frames of one settled rope that make it a state: a frame taken while the rope moves has no
 second frame that agrees with it, so it never becomes one."""
@@ -129,12 +132,18 @@ def mean_distance_m(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b, axis=1).mean())
 
 
+def settle_distance_m(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean distance [m] of the :data:`SETTLE_POINTS` points that moved most between two ropes ``(L, 3)``."""
+    distances = np.linalg.norm(a - b, axis=1)
+    return float(np.sort(distances)[-SETTLE_POINTS:].mean())
+
+
 class PerceptionFrontEnd:
     """Frames of a tracked rope in, states of the model's rope out (one per settled rope).
 
     Feed every frame to :meth:`add_frame`, in arrival order. Each frame is resampled onto the
     model's rope (:func:`resample_like`, its numbering kept as the first frame's). Consecutive
-    frames within ``settle_tolerance_m`` (mean point distance) of the first frame of their group
+    frames within ``settle_tolerance_m`` (:func:`settle_distance_m`) of the first frame of their group
     show one settled rope; once ``settle_frames`` of them arrived, their mean (chained to exact
     link lengths: the noise averaged down) is the rope's state, returned with the stamp of the
     frame that completed it. Every later frame of the group returns that same state with its own
@@ -172,7 +181,7 @@ class PerceptionFrontEnd:
         self.frames += 1
         self.flips += flipped
         self._reference = rope
-        if self._group and mean_distance_m(rope, self._group[0]) <= self.settle_tolerance_m:
+        if self._group and settle_distance_m(rope, self._group[0]) <= self.settle_tolerance_m:
             self._group.append(rope)
         else:  # the rope moved: a new group
             self._group, self._state = [rope], None

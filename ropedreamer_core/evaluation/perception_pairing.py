@@ -8,9 +8,9 @@ action that follows it, bare (``[segment, dx, dy]``, no labels). The stream goes
 :class:`~ropedreamer_core.perception.PerceptionFrontEnd` and
 :class:`~ropedreamer_core.pairing.Pairing`, as in the predictor.
 
-Every step the pairing makes is checked against the truth: the state it paired is matched to
-the recorded state it is nearest to (mean point distance), and the step is a *mis-pairing* when
-its action is not the one that produced that recorded state. Actions and states the pairing
+Every step the pairing makes is checked against the truth: each frame's stamp names the
+recorded state it shows, and a step is a *mis-pairing* when its action is not the one that
+produced that state. Actions and states the pairing
 could not pair are *refusals* (dropped, never mis-paired: what the rule promises).
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 
 from ropedreamer_core.messages.codec import ExecutedAction
 from ropedreamer_core.pairing import Dropped, Pairing, Step
-from ropedreamer_core.perception import SETTLE_FRAMES, PerceptionFrontEnd, mean_distance_m
+from ropedreamer_core.perception import SETTLE_FRAMES, PerceptionFrontEnd
 
 
 def tracker_frame(rope: np.ndarray, n_points: int, sigma_m: float, rng: np.random.Generator) -> np.ndarray:
@@ -72,16 +72,14 @@ def replay_trajectory(
     front = PerceptionFrontEnd(states.shape[1], link_length_m, settle_frames=min(frames, SETTLE_FRAMES))
     pairing = Pairing(held_point_tolerance_m)
     counts = PairingCounts(actions=len(actions))
-    stamp = 0
     events = []
     for t, rope in enumerate(states):
         flip = t > 0 and rng.random() < flip_probability
         counts.flips_sent += frames * flip
-        for _ in range(frames):
+        for frame in range(frames):
             points = tracker_frame(rope, n_points, sigma_m, rng)
-            stamp += 1
             try:
-                made = front.add_frame(points[::-1] if flip else points, stamp)
+                made = front.add_frame(points[::-1] if flip else points, (t, frame))  # stamp: which state
             except ValueError:
                 counts.refused_frames += 1
                 continue
@@ -97,8 +95,8 @@ def replay_trajectory(
     for event in events:
         if isinstance(event, Step):
             counts.steps += 1
-            nearest = int(np.argmin([mean_distance_m(event.positions, s) for s in states]))
-            if nearest == 0 or not np.array_equal(event.action, actions[nearest - 1]):
+            shown = event.stamp[0]  # the recorded state the step's frames showed
+            if shown == 0 or not np.array_equal(event.action, actions[shown - 1]):
                 counts.mispaired += 1
         elif isinstance(event, Dropped):
             counts.dropped += 1
