@@ -195,10 +195,11 @@ ROPE_INPUTS = ("auto", "exact", "perception")
 EXACT_LINK_TOLERANCE = 0.01
 """Relative link-length error up to which ``auto`` takes a rope of L points as exact (a
 simulator's or an exact tracker's): its points are used as they are."""
-PERCEPTION_HELD_POINT_TOLERANCE_M = 0.010
-"""The held-point check's tolerance [m] for perceived ropes (``ropedreamer pairing-eval``: with
-2 mm of noise, 36 points and 3 frames per settled rope, 4 mm drops 163 of 400 steps, 8 mm 3, 10
-and 12 mm 1-3, none mis-paired)."""
+PERCEPTION_HELD_POINT_TOLERANCE_M = 0.012
+"""The held-point check's tolerance [m] for perceived ropes, chosen on 4 trajectories of another
+seed than the ones reported (2 mm of noise, 36 points, 3 frames per settled rope, 10% renumbered;
+steps paired of 400 / mis-paired / dropped): 4 mm 300 / 3 / 200, 6 mm 379 / 1 / 42, 8 mm
+393 / 0 / 14, 10 mm 399 / 0 / 2, 12 mm 400 / 0 / 0. Measured by ``ropedreamer pairing-eval``."""
 
 
 class RopeInput:
