@@ -111,3 +111,27 @@ def test_pairing_eval_writes_its_table(tiny_dataset_dir, tmp_path):
     assert [row["sigma_mm"] for row in report["rows"]] == [0.0, 1.0, 2.0]
     assert all(row["actions"] == 20 and row["mispaired"] == 0 for row in report["rows"])  # 1 test trajectory
     assert "| noise [mm] |" in (out / "pairing.md").read_text()
+
+
+@pytest.mark.slow
+def test_forecasts_from_perceived_warm_up_ropes_against_the_recorded_ones(long_dataset_dir, tmp_path):
+    from test_report import write_checkpoint
+
+    from ropedreamer_core.data.dataset import load_dataset
+    from ropedreamer_core.evaluation.perception_pairing import perceived_forecast_rmse_mm
+    from ropedreamer_core.models.checkpoint import load_checkpoint
+
+    write_checkpoint(tmp_path / "tiny.pt", long_dataset_dir)
+    forecaster = load_checkpoint(tmp_path / "tiny.pt").forecaster()
+    data = load_dataset(long_dataset_dir)
+    states, actions = data.states.astype(float), data.actions.astype(float)
+    clean = perceived_forecast_rmse_mm(forecaster, states, actions, 6, 0.0, 3, (0, 5), seed=0)
+    assert clean.shape == (3 * 2, 50)
+    # the clean reference is the forecast from the recorded window itself
+    belief = forecaster.observe(states[1:2, 5:10], actions[1:2, 5:9])
+    predicted = forecaster.forecast_poses(belief, actions[1:2, 9:59])[0][0].numpy()
+    reference = 1e3 * np.sqrt(((predicted - states[1, 10:60]) ** 2).sum(-1).mean(-1))
+    np.testing.assert_allclose(clean[3], reference, rtol=1e-5)
+    perceived = perceived_forecast_rmse_mm(forecaster, states, actions, 6, 0.001, 3, (0, 5), seed=0)
+    assert perceived.shape == clean.shape and np.isfinite(perceived).all()
+    assert not np.allclose(perceived, clean)  # the perceived warm-up ropes are not the recorded ones

@@ -26,6 +26,12 @@ def add_parser(sub) -> None:
     p.add_argument("--loss", type=float, default=0.0, help="chance an action message is lost (default 0)")
     p.add_argument("--held-tolerance-mm", type=float, help="held-point tolerance (default: the perception one)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--checkpoint",
+        help="also forecast 50 steps from perceived warm-up ropes with this checkpoint ('shipped': the shipped one) "
+        "and compare with forecasts from the recorded ropes (pairing.md's second table)",
+    )
+    p.add_argument("--starts", type=int, nargs="+", default=[0, 45], help="rollout starts per trajectory")
     p.add_argument("--out", required=True, help="directory for pairing.json and pairing.md")
     p.set_defaults(func=run)
 
@@ -69,6 +75,41 @@ def run(args: argparse.Namespace) -> None:
             f"| {r['sigma_mm']:g} | {r['actions']} | {r['lost']} | {r['steps']} | {r['mispaired']} | {r['dropped']} "
             f"| {r['refused_frames']} | {r['flips_sent']} | {r['flips_undone']} |"
         )
+    if args.checkpoint:
+        lines += ["", *_forecast_table(args, states, actions)]
     text = "\n".join(lines) + "\n"
     (out / "pairing.md").write_text(text)
     print(text + f"pairing.json and pairing.md in {out}")
+
+
+def _forecast_table(args: argparse.Namespace, states, actions) -> list[str]:
+    """Forecast RMSE from perceived warm-up ropes at each noise level against the recorded ropes."""
+    from ropedreamer_core.evaluation.perception_pairing import perceived_forecast_rmse_mm
+    from ropedreamer_core.models.checkpoint import load_checkpoint
+    from ropedreamer_core.pretrained import default_checkpoint
+
+    path = default_checkpoint() if args.checkpoint == "shipped" else args.checkpoint
+    forecaster = load_checkpoint(path).forecaster("fast")
+    steps = (1, 10, 50)
+    lines = [
+        f"Forecasts of {path} ({forecaster.description}) from 5 warm-up ropes, 50 steps, starts {args.starts}:",
+        "",
+        "| warm-up ropes | rollouts | " + " | ".join(f"RMSE t={t} [mm]" for t in steps) + " |",
+        "|---|---|" + "---|" * len(steps),
+    ]
+    for sigma_mm in [0.0, *[s for s in args.sigmas_mm if s > 0]]:
+        errors = perceived_forecast_rmse_mm(
+            forecaster,
+            states.astype(float),
+            actions.astype(float),
+            args.points,
+            1e-3 * sigma_mm,
+            args.frames,
+            tuple(args.starts),
+            args.seed,
+        ).mean(axis=0)
+        what = "recorded (clean)" if sigma_mm == 0 else f"tracker, {sigma_mm:g} mm"
+        lines.append(
+            f"| {what} | {len(states) * len(args.starts)} | " + " | ".join(f"{errors[t - 1]:.1f}" for t in steps) + " |"
+        )
+    return lines

@@ -137,3 +137,50 @@ def pairing_report(
             )
         rows.append({"sigma_mm": 1e3 * sigma_m, **dataclasses.asdict(total)})
     return rows
+
+
+def perceived_forecast_rmse_mm(
+    forecaster,
+    states: np.ndarray,
+    actions: np.ndarray,
+    n_points: int,
+    sigma_m: float,
+    frames: int,
+    starts: tuple[int, ...],
+    seed: int,
+    warmup: int = 5,
+    horizon: int = 50,
+) -> np.ndarray:
+    """RMSE [mm] per step ``(rollouts, horizon)`` of ``forecaster``'s open-loop forecasts when its
+    ``warmup`` observed states come from a tracker (``frames`` noisy frames of ``n_points`` points
+    per settled rope, through the predictor's :class:`~ropedreamer_core.perception.RopeInput` and
+    pairing, bare actions); ``sigma_m`` 0 feeds the recorded states as they are (the clean
+    reference). One rollout per trajectory of ``states (K, T+1, L, 3)`` and start in ``starts``."""
+    from ropedreamer_core.history import ObservationHistory
+    from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
+
+    link_length_m = float(np.linalg.norm(states[0, 0, 1] - states[0, 0, 0]))
+    errors = []
+    for k, (trajectory_states, trajectory_actions) in enumerate(zip(states, actions)):
+        for start in starts:
+            rng = np.random.default_rng([seed, k, start])
+            ropes = RopeInput(states.shape[2], link_length_m, "perception" if sigma_m > 0 else "exact")
+            history = ObservationHistory(warmup, PERCEPTION_HELD_POINT_TOLERANCE_M)
+            for t in range(start, start + warmup):
+                for frame in range(frames):
+                    rope = trajectory_states[t]
+                    points = tracker_frame(rope, n_points, sigma_m, rng) if sigma_m > 0 else rope
+                    made, _ = ropes.state(points, (t, frame))
+                    if made is not None:
+                        history.add_state(*made)
+                if t < start + warmup - 1:
+                    history.add_action(ExecutedAction(trajectory_actions[t]))
+            window = history.window()
+            if len(window.states) != warmup:
+                raise ValueError(f"trajectory {k} from {start}: only {len(window.states)} states paired")
+            belief = forecaster.observe(window.states[None], window.actions[None])
+            plan = trajectory_actions[start + warmup - 1 : start + warmup - 1 + horizon]
+            predicted = forecaster.forecast_poses(belief, plan[None])[0][0].numpy()
+            truth = trajectory_states[start + warmup : start + warmup + horizon]
+            errors.append(1e3 * np.sqrt(((predicted - truth) ** 2).sum(-1).mean(-1)))
+    return np.array(errors)
