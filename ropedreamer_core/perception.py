@@ -120,6 +120,8 @@ SETTLE_TOLERANCE_M = 0.020
 per axis two frames of one rope are about 8 mm apart by that measure; an action moves the held
 point 50 mm and its neighbours nearly as far, about 40 mm by that measure, even when the rest of
 the rope stays put (so a mean over all points, often under 8 mm, cannot tell them apart)."""
+UNSETTLED_FRAMES = 20
+"""Frames in a row without a settled rope after which :attr:`PerceptionFrontEnd.unsettled` says so."""
 SETTLE_POINTS = 5
 """How many of the most-moved points :func:`settle_distance_m` averages."""
 SETTLE_FRAMES = 2
@@ -172,6 +174,7 @@ class PerceptionFrontEnd:
         self._state: np.ndarray | None = None  # the current group's state, once settled
         self._reference: np.ndarray | None = None  # the newest rope, for the numbering
         self.frames = 0
+        self._unsettled_run = 0  # frames in a row that made no state
         self.flips = 0
         """Frames numbered from the other end than the first one (and turned round)."""
 
@@ -187,7 +190,19 @@ class PerceptionFrontEnd:
             self._group, self._state = [rope], None
         if self._state is None and len(self._group) >= self.settle_frames:
             self._state = _chain(np.mean(self._group, axis=0), self.link_length_m)
+        self._unsettled_run = 0 if self._state is not None else self._unsettled_run + 1
         return None if self._state is None else (self._state, stamp)
+
+    @property
+    def unsettled(self) -> str | None:
+        """A warning every :data:`UNSETTLED_FRAMES` frames in a row that made no state, else None."""
+        if self._unsettled_run == 0 or self._unsettled_run % UNSETTLED_FRAMES:
+            return None
+        return (
+            f"{self._unsettled_run} rope frames in a row without {self.settle_frames} that agree (within "
+            f"{1e3 * self.settle_tolerance_m:g} mm): two ropes interleaved, a rope that never settles, "
+            "or too much noise?"
+        )
 
 
 ROPE_INPUTS = ("auto", "exact", "perception")

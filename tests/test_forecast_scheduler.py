@@ -318,3 +318,13 @@ def test_perceived_ropes_settle_into_one_state_each_and_pair_with_bare_actions()
     assert np.allclose(np.linalg.norm(np.diff(window.states[-1], axis=0), axis=1), 0.01)
     # from the settled state, stamped with its newest frame
     assert summary(plan(s, "P", 2, now=1.5)) == [("forecast", "P", 2, (1, 2))]
+
+
+def test_frames_of_two_ropes_interleaved_never_make_a_state_and_say_so():
+    s = scheduler()
+    a = np.linspace(rope_at(0)[0], rope_at(0)[-1], 3)
+    b = a + [0.0, 0.05, 0.0]  # another rope 50 mm away
+    notes = [d for k in range(40) for d in s.on_state(a if k % 2 else b, k, now=0.1 * k)]
+    assert not s.history.ready
+    assert len(notes) == 2 and all(n.level == "warning" and "two ropes interleaved" in n.message for n in notes)
+    assert notes[0].message.startswith("20 rope frames in a row without 2 that agree")

@@ -199,8 +199,9 @@ class ForecastScheduler:
         made, perceived = self.ropes.state(positions, stamp)
         if perceived:  # a perception system's noisy ropes: the held point is known to a few mm only
             self.history.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M
-        if made is None:
-            return []  # a frame of a rope that has not settled yet
+        if made is None:  # a frame of a rope that has not settled yet
+            unsettled = self.ropes.front_end.unsettled
+            return [Note("warning", unsettled)] if unsettled else []
         positions, stamp = made
         decisions = (
             [] if self.history.ready else [Note("info", "first rope state received: forecasting plans from now on")]

@@ -157,8 +157,9 @@ class GoalKeeper:
             made, perceived = self.ropes.state(positions, stamp)
             if perceived:  # a perception system's noisy ropes: the held point is known to a few mm only
                 self.history.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M
-            if made is None:
-                return []
+            if made is None:  # a frame of a rope that has not settled yet
+                unsettled = self.ropes.front_end.unsettled
+                return [Note(unsettled)] if unsettled else []
             positions, stamp = made
         notes = [Note(text) for text in self.history.add_state(positions, stamp)]
         return notes + self._arrived(stamp, now)
