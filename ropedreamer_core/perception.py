@@ -146,7 +146,8 @@ class PerceptionFrontEnd:
     Feed every frame to :meth:`add_frame`, in arrival order. Each frame is resampled onto the
     model's rope (:func:`resample_like`, its numbering kept as the first frame's). Consecutive
     frames within ``settle_tolerance_m`` (:func:`settle_distance_m`) of the first frame of their group
-    show one settled rope; once ``settle_frames`` of them arrived, their mean (chained to exact
+    show one settled rope (an executed action in between, :meth:`action_executed`, begins a new
+    group whatever the distance); once ``settle_frames`` of them arrived, their mean (chained to exact
     link lengths: the noise averaged down) is the rope's state, returned with the stamp of the
     frame that completed it. Every later frame of the group returns that same state with its own
     stamp (a republished state: :class:`~ropedreamer_core.pairing.Pairing` takes it as a refresh),
@@ -171,6 +172,7 @@ class PerceptionFrontEnd:
             settle_frames,
         )
         self._group: list[np.ndarray] = []  # resampled frames of the current (maybe settled) rope
+        self._acted = False  # an action was executed since the group began: the next frame begins another
         self._state: np.ndarray | None = None  # the current group's state, once settled
         self._reference: np.ndarray | None = None  # the newest rope, for the numbering
         self.frames = 0
@@ -184,14 +186,19 @@ class PerceptionFrontEnd:
         self.frames += 1
         self.flips += flipped
         self._reference = rope
-        if self._group and settle_distance_m(rope, self._group[0]) <= self.settle_tolerance_m:
+        if self._group and not self._acted and settle_distance_m(rope, self._group[0]) <= self.settle_tolerance_m:
             self._group.append(rope)
-        else:  # the rope moved: a new group
-            self._group, self._state = [rope], None
+        else:  # the rope moved, or an action was executed: a new group
+            self._group, self._state, self._acted = [rope], None, False
         if self._state is None and len(self._group) >= self.settle_frames:
             self._state = _chain(np.mean(self._group, axis=0), self.link_length_m)
         self._unsettled_run = 0 if self._state is not None else self._unsettled_run + 1
         return None if self._state is None else (self._state, stamp)
+
+    def action_executed(self) -> None:
+        """An executed action arrived: the next frame shows the rope after it (a new group), however
+        little the action moved the rope (less than ``settle_tolerance_m``, say)."""
+        self._acted = True
 
     @property
     def unsettled(self) -> str | None:

@@ -89,6 +89,7 @@ def replay_trajectory(
             if rng.random() < loss_probability:
                 counts.lost += 1
             else:
+                front.action_executed()
                 events += pairing.add_action(ExecutedAction(actions[t]))
     events += pairing.flush()
     counts.flips_undone = front.flips
@@ -174,6 +175,7 @@ def perceived_forecast_rmse_mm(
                     if made is not None:
                         history.add_state(*made)
                 if t < start + warmup - 1:
+                    ropes.front_end.action_executed()
                     history.add_action(ExecutedAction(trajectory_actions[t]))
             window = history.window()
             if len(window.states) != warmup:

@@ -168,6 +168,8 @@ class GoalKeeper:
         """An executed action; until ``rope/held_segment`` is heard, its segment is the held one."""
         if not self._held_published:
             self.held_segment = int(executed.action[0])
+        if self.ropes is not None:
+            self.ropes.front_end.action_executed()
         decisions: list[Decision] = [Note(text) for text in self.history.add_action(executed)]
         awaited = self.awaiting
         if awaited is None:
