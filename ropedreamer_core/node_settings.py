@@ -63,7 +63,9 @@ class SimSettings:
     regrasp: bool = setting(False, "a plan on another segment re-grasps (else it is refused)", runtime=True)
     state_rate_hz: float = setting(2.0, "rope/state republished at this rate [Hz]", low=0.01, high=1000.0, runtime=True)
     limits: PlanLimits = dataclasses.field(default_factory=PlanLimits)
-    plan_policy: str = setting("preempt", "preempt: the newest plan wins; queue: plans run in arrival order")
+    plan_policy: str = setting(
+        "preempt", "preempt: the newest plan wins; queue: plans run in arrival order", choices=("preempt", "queue")
+    )
     queue_depth: int = setting(4, "plans waiting while one executes (plan_policy queue)", low=1, high=1000)
     frame_id: str = setting("world", "frame of rope/state")
 

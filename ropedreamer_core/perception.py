@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M
 from ropedreamer_core.plans import check_rope_state
 
 DEFAULT_LENGTH_TOLERANCE = 0.15
@@ -85,7 +86,10 @@ def _chain(placed: np.ndarray, link_length_m: float) -> np.ndarray:
     for i in range(1, len(placed)):
         towards = placed[i] - rope[i - 1]
         norm = np.linalg.norm(towards)
-        direction = towards / norm if norm > 1e-12 else (rope[i - 1] - rope[i - 2]) / link_length_m
+        if norm > 1e-12:
+            direction = towards / norm
+        else:  # the target is this point: continue the previous link (or along x at the first)
+            direction = (rope[i - 1] - rope[i - 2]) / link_length_m if i > 1 else np.array([1.0, 0.0, 0.0])
         rope[i] = rope[i - 1] + link_length_m * direction
     return rope
 
@@ -195,6 +199,11 @@ class PerceptionFrontEnd:
         self._unsettled_run = 0 if self._state is not None else self._unsettled_run + 1
         return None if self._state is None else (self._state, stamp)
 
+    @property
+    def reference(self) -> np.ndarray | None:
+        """The newest rope ``(L, 3)`` [m] made of a frame, numbered as the first one (None before any)."""
+        return self._reference
+
     def action_executed(self) -> None:
         """An executed action arrived: the next frame shows the rope after it (a new group), however
         little the action moved the rope (less than ``settle_tolerance_m``, say)."""
@@ -289,6 +298,19 @@ class RopeInput:
             settle_frames=settings.perception_frames,
         )
 
+    def into(self, history, points: np.ndarray, stamp: object) -> tuple[list[str] | None, str | None]:
+        """Hand the state ``points`` make to ``history`` (an :class:`~ropedreamer_core.history.ObservationHistory`).
+
+        Returns the history's notes (None when the rope made no state yet) and a warning about
+        frames that never settle (or None). The held-point tolerance follows the rope: 12 mm for a
+        perceived one, 4 mm for an exact one.
+        """
+        made, perceived = self.state(points, stamp)
+        history.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M if perceived else HELD_POINT_TOLERANCE_M
+        if made is None:
+            return None, self.front_end.unsettled
+        return history.add_state(*made), None
+
     def goal(self, points: np.ndarray) -> np.ndarray:
         """A goal rope ``(N, 3)`` [m] as the model's rope ``(L, 3)`` [m] (one frame: no settling)."""
         points = np.asarray(points, dtype=np.float64)
@@ -296,4 +318,5 @@ class RopeInput:
             return self._exact(points, self.link_tolerance)
         if self.mode == "auto" and self._is_exact(points):
             return points
-        return resample_rope(points, self.n_points, self.link_length_m, self.front_end.length_tolerance)
+        reference = self.front_end.reference  # numbered as the states are
+        return resample_like(points, reference, self.n_points, self.link_length_m, self.front_end.length_tolerance)[0]

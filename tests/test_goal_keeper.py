@@ -225,3 +225,21 @@ def test_without_a_published_held_segment_the_executed_actions_say_which_one_is_
     keeper.on_held_segment(HELD, now=0.4)  # rope/held_segment wins from now on
     keeper.on_executed(ExecutedAction(np.array([2, 0.0, 0.01])), now=0.5)
     assert keeper.held_segment == HELD
+
+
+def test_bare_executed_actions_count_as_the_plans_rows_and_its_last_waits_for_its_state():
+    keeper = GoalKeeper(warmup=5, publish="whole")
+    keeper.on_held_segment(HELD, now=0.0)
+    keeper.on_state(rope(0.0), 0.0, now=0.0)
+    (_, request) = keeper.on_goal(GOAL, now=0.1)
+    keeper.planned(FakePlan(), now=0.2)  # publishes G1-0, three rows
+    bare = [ExecutedAction(np.array([HELD, 0.0, 0.01])) for _ in range(3)]  # a robot's controller: no labels
+    assert keeper.on_executed(bare[0], now=0.3) == [] and keeper.used == 1
+    keeper.on_state(rope(0.01), 1.0, now=0.4)
+    keeper.on_executed(bare[1], now=0.5)
+    keeper.on_state(rope(0.02), 2.0, now=0.6)
+    assert keeper.on_executed(bare[2], now=0.7) == [] and keeper.used == 3  # the last row: wait for its state
+    (next_request,) = keeper.on_state(rope(0.03), 3.0, now=0.8)
+    assert isinstance(next_request, PlanRequest)
+    np.testing.assert_array_equal(next_request.states[-1], rope(0.03))  # from the state the last row made
+    assert keeper.tick(now=10.0) == []  # nothing stalled: the decision runs

@@ -160,12 +160,13 @@ def perceived_forecast_rmse_mm(
     from ropedreamer_core.history import ObservationHistory
     from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
 
-    link_length_m = float(np.linalg.norm(states[0, 0, 1] - states[0, 0, 0]))
+    link_length_m = forecaster.link_length_m
     errors = []
     for k, (trajectory_states, trajectory_actions) in enumerate(zip(states, actions)):
         for start in starts:
             rng = np.random.default_rng([seed, k, start])
-            ropes = RopeInput(states.shape[2], link_length_m, "perception" if sigma_m > 0 else "exact")
+            mode = "perception" if sigma_m > 0 else "exact"
+            ropes = RopeInput(states.shape[2], link_length_m, mode, settle_frames=min(frames, SETTLE_FRAMES))
             history = ObservationHistory(warmup, PERCEPTION_HELD_POINT_TOLERANCE_M)
             for t in range(start, start + warmup):
                 for frame in range(frames):

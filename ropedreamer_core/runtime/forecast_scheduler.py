@@ -37,7 +37,7 @@ import numpy as np
 
 from ropedreamer_core.history import ObservationHistory, Window
 from ropedreamer_core.messages.codec import ExecutedAction
-from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
+from ropedreamer_core.perception import RopeInput
 from ropedreamer_core.plans import parse_action_plan, plan_id
 
 RECENT_WINDOWS = 8
@@ -196,18 +196,13 @@ class ForecastScheduler:
     # ------------------------------------------------------------------ executor thread
     def on_state(self, positions: np.ndarray, stamp: object, now: float) -> list[Decision]:
         """A rope state ``(L, 3)`` [m] stamped ``stamp`` (any hashable); ``ValueError`` when it fails the checks."""
-        made, perceived = self.ropes.state(positions, stamp)
-        if perceived:  # a perception system's noisy ropes: the held point is known to a few mm only
-            self.history.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M
-        if made is None:  # a frame of a rope that has not settled yet
-            unsettled = self.ropes.front_end.unsettled
+        first = not self.history.ready
+        notes, unsettled = self.ropes.into(self.history, positions, stamp)
+        if notes is None:  # a frame of a rope that has not settled yet
             return [Note("warning", unsettled)] if unsettled else []
-        positions, stamp = made
-        decisions = (
-            [] if self.history.ready else [Note("info", "first rope state received: forecasting plans from now on")]
-        )
+        decisions = [Note("info", "first rope state received: forecasting plans from now on")] if first else []
         self._state_at = now
-        decisions += self._observed(self.history.add_state(positions, stamp))
+        decisions += self._observed(notes)
         return decisions
 
     def on_executed(self, dims: list | None, executed: ExecutedAction, now: float) -> list[Decision]:

@@ -27,7 +27,7 @@ import numpy as np
 from ropedreamer_core.evaluation.metrics import rmse_mm
 from ropedreamer_core.history import ObservationHistory
 from ropedreamer_core.messages.codec import ExecutedAction
-from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
+from ropedreamer_core.perception import RopeInput
 
 if TYPE_CHECKING:
     from ropedreamer_core.planning.cem import Plan
@@ -85,6 +85,10 @@ class Awaited:
     last_row: int
     since: float
     result: object = None
+    bare_rows: int = 0
+    """Bare executed actions (a robot's controller: no plan, no stamps) taken as its rows so far."""
+    steps_after: int | None = None
+    """Once its last row came bare: the history's step count that the state it produced makes."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,16 +157,13 @@ class GoalKeeper:
     def on_state(self, positions: np.ndarray, stamp: object, now: float) -> list[Decision]:
         """A rope state with its stamp: ``(L, 3)`` [m], or any rope :attr:`ropes` takes
         (``ValueError`` for one it refuses; a perceived rope makes a state once it settled)."""
-        if self.ropes is not None:
-            made, perceived = self.ropes.state(positions, stamp)
-            if perceived:  # a perception system's noisy ropes: the held point is known to a few mm only
-                self.history.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M
-            if made is None:  # a frame of a rope that has not settled yet
-                unsettled = self.ropes.front_end.unsettled
+        if self.ropes is None:
+            texts = self.history.add_state(positions, stamp)
+        else:
+            texts, unsettled = self.ropes.into(self.history, positions, stamp)
+            if texts is None:  # a frame of a rope that has not settled yet
                 return [Note(unsettled)] if unsettled else []
-            positions, stamp = made
-        notes = [Note(text) for text in self.history.add_state(positions, stamp)]
-        return notes + self._arrived(stamp, now)
+        return [Note(text) for text in texts] + self._arrived(stamp, now)
 
     def on_executed(self, executed: ExecutedAction, now: float) -> list[Decision]:
         """An executed action; until ``rope/held_segment`` is heard, its segment is the held one."""
@@ -185,6 +186,13 @@ class GoalKeeper:
         if executed.reset:
             self.awaiting = None
             decisions.append(Status(f"plan {awaited.plan_id} dropped by a reset of the rope: planning again"))
+        elif executed.plan is None and awaited.steps_after is None:  # a robot's bare action: the plan's next row
+            self.used += 1
+            rows = awaited.bare_rows + 1
+            last = rows > awaited.last_row
+            steps_after = self.history.steps + 1 if last else None  # plan from the state it produces, once paired
+            self.awaiting = dataclasses.replace(awaited, since=now, bare_rows=rows, steps_after=steps_after)
+            return decisions + self._arrived(None, now)
         return decisions
 
     def tick(self, now: float) -> list[Decision]:
@@ -222,7 +230,10 @@ class GoalKeeper:
     # ----------------------------------------------------------------------------- decide
     def _arrived(self, stamp: object, now: float) -> list[Decision]:
         """Decide, now that the state with ``stamp`` is the window's newest (it may be the awaited one)."""
-        if self.awaiting is not None and self.awaiting.result is not None and self.awaiting.result == stamp:
+        awaited = self.awaiting
+        if awaited is not None and awaited.result is not None and awaited.result == stamp:
+            self.awaiting = None
+        elif awaited is not None and awaited.steps_after is not None and self.history.steps >= awaited.steps_after:
             self.awaiting = None
         return self._decide(now)
 

@@ -12,7 +12,7 @@ rope_sim:
     state_rate_hz: 2.0      # rope/state republished at this rate [Hz] (runtime)
     max_step_m: 0.1         # longest accepted action displacement [m] (runtime)
     max_plan_actions: 1000  # longest accepted plan [actions] (runtime)
-    plan_policy: preempt    # preempt: the newest plan wins; queue: plans run in arrival order
+    plan_policy: preempt    # preempt: the newest plan wins; queue: plans run in arrival order (preempt or queue)
     queue_depth: 4          # plans waiting while one executes (plan_policy queue)
     frame_id: world         # frame of rope/state
 rope_predictor:

@@ -14,9 +14,10 @@ the newest rope, also when no message arrives (a clock tick checks it).
 It stops, and says why on ``rope/plan/status`` (std_msgs/String) and in the log, when the rope's
 RMSE to the goal is at most ``goal_tolerance_m`` ("reached"), when no plan is expected to bring
 the rope closer ("stopped"), or after ``max_actions`` actions ("given up"). ``rope/plan/markers``
-shows the goal (green) and the rope the current plan is expected to reach (orange). A goal with
-the wrong number of points, NaN or links of the wrong length is refused with a warning; the node
-keeps serving.
+shows the goal (green) and the rope the current plan is expected to reach (orange). States and
+goals are taken as ``rope_input`` says (:class:`ropedreamer_core.perception.RopeInput`: by
+default an exact rope as it is, any other resampled); one it refuses (NaN, too short or long, a
+single point) is logged with the reason, and the node keeps serving.
 
 The decisions are :class:`ropedreamer_core.runtime.goal_keeper.GoalKeeper`'s; this node decodes
 messages for it, runs the CEM decisions it asks for on one worker thread (the callbacks never
@@ -25,6 +26,7 @@ run the model) and publishes what it decides.
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
@@ -47,6 +49,7 @@ from ropedreamer_core.messages.codec import (
 from ropedreamer_core.node_settings import PlannerNodeSettings
 from ropedreamer_core.perception import RopeInput
 from ropedreamer_core.planning.cem import CEMPlanner
+from ropedreamer_core.plans import parse_action_plan
 from ropedreamer_core.runtime.goal_keeper import Decision, GoalKeeper, PlanRequest, PublishPlan, Status
 from ropedreamer_core.settings import build, ros_params
 from ropedreamer_ros.parameters import declare
@@ -123,7 +126,8 @@ class PlannerNode(Node):
 
     def on_executed(self, data: bytes) -> None:
         try:
-            _, executed = decode_executed_action(data)
+            dims, executed = decode_executed_action(data)
+            parse_action_plan(executed.action, self.n_points, math.inf, dims)  # NaN, segment out of range
         except ValueError as error:
             self.get_logger().warning(f"ignored an executed action: {error}")
             return
@@ -132,9 +136,9 @@ class PlannerNode(Node):
     def _work(self) -> None:
         """Run each CEM decision the keeper asks for and hand it the outcome (the worker thread)."""
         while (request := self.requests.get()) is not None:
-            if request.reset:
-                self.planner.reset()
             try:
+                if request.reset:
+                    self.planner.reset()
                 outcome = self.planner.plan(
                     request.states, request.actions, request.goal, request.held_segment, max_actions=request.max_actions
                 )
@@ -142,7 +146,10 @@ class PlannerNode(Node):
                 if not isinstance(error, ValueError):
                     self.get_logger().error(f"planning failed: {error!r}")
                 outcome = error
-            self._feed(self.keeper.planned, outcome)
+            try:
+                self._feed(self.keeper.planned, outcome)
+            except Exception as error:  # publishing failed (shutting down?): the keeper still got the outcome
+                self.get_logger().error(f"publishing the plan failed: {error!r}")
 
     def _feed(self, event: Callable[..., list[Decision]], *args) -> None:
         """Hand ``event(*args, now)`` to the keeper and carry out its decisions."""

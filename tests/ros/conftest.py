@@ -171,8 +171,8 @@ def start_node(ros_install, tmp_path):
         return node
 
     yield start
-    for node in started:
-        node.stop(signal.SIGKILL if node.process.poll() is None else signal.SIGINT, timeout_s=5)
+    for node in started:  # SIGINT (killed after 5 s): a cleanly ended node leaves the DDS graph at once
+        node.stop(signal.SIGINT, timeout_s=5)
 
 
 @pytest.fixture
