@@ -114,8 +114,8 @@ def resample_like(
     if previous is None:
         return rope, False
     reversed_rope = resample_rope(np.asarray(points)[::-1], n_points, link_length_m, length_tolerance)
-    kept = np.linalg.norm(rope - previous, axis=1).mean()
-    flipped = np.linalg.norm(reversed_rope - previous, axis=1).mean()
+    kept = mean_distance_m(rope, previous)
+    flipped = mean_distance_m(reversed_rope, previous)
     return (reversed_rope, True) if flipped < kept else (rope, False)
 
 
