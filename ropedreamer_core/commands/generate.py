@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from ropedreamer_core.commands.common import CliError, positive_int
 from ropedreamer_core.data.shards import GenerationSpec
 from ropedreamer_core.progress import progress_bar
 from ropedreamer_core.settings import add_arguments, build, given
+from ropedreamer_core.sim.randomization import apply_physics, parse_override
 
 
 def add_parser(sub) -> None:
@@ -24,6 +26,14 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--address", help="Ray cluster to join (host:port of `ray start --head`; default: start one)")
     add_arguments(p, GenerationSpec)
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PART.FIELD=VALUE",
+        help="change one field of the scene or the motion for the whole dataset, e.g. "
+        "scene.floor_friction=0.4 (an other world; repeatable; docs/randomization.md)",
+    )
     p.set_defaults(func=run)
 
 
@@ -33,6 +43,11 @@ def run(args: argparse.Namespace) -> None:
     if args.address and args.backend != "ray":
         raise CliError("--address needs --backend ray")
     spec = build(GenerationSpec, given(args, GenerationSpec))
+    try:
+        scene, motion = apply_physics(spec.scene, spec.motion, dict(parse_override(text) for text in args.set))
+    except ValueError as error:
+        raise CliError(f"--set: {error}") from None
+    spec = dataclasses.replace(spec, scene=scene, motion=motion)
     manifest = generate_dataset(
         spec,
         args.out,

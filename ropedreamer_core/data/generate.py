@@ -84,6 +84,7 @@ def generate_dataset(
             states=result.states,
             actions=result.actions,
             discarded=result.discarded,
+            physics=result.physics,
         )
         done += len(result.indices)
         if progress:

@@ -2,13 +2,16 @@
 
 ``shard_NNNNN.npz`` holds ``indices (n,)`` int64 trajectory numbers, ``states (n, T+1, L, 3)``
 float32 rope points [m], ``actions (n, T, 3)`` float32 ``[segment, dx_m, dy_m]`` and
-``discarded`` (a JSON string listing trajectories regenerated after instability).
+``discarded`` (a JSON string listing trajectories regenerated after instability); a randomised
+dataset's shards also hold ``physics`` (a JSON string: each trajectory's physics draw, in
+``indices`` order).
 
 ``manifest.json`` keys: ``format``, ``format_version``, ``versions`` (ropedreamer, mujoco, numpy),
 ``rope`` (``n_segments``, ``link_length_m``), ``spec`` (what produced the data: the generation
 spec, or the bags it was replayed from), ``shards`` (file names in trajectory order), ``split``
-(trajectory numbers of ``train``/``val``/``test``, 80/10/10 by trajectory, seeded), ``discarded``
-and ``complete`` (false while a generation is unfinished).
+(trajectory numbers of ``train``/``val``/``test``, 80/10/10 by trajectory, seeded), ``discarded``,
+``physics`` (randomised datasets only: ``{"trajectory": k, "scene.joint_stiffness": ...}`` per
+trajectory) and ``complete`` (false while a generation is unfinished).
 """
 
 from __future__ import annotations
@@ -38,16 +41,24 @@ def _atomic_write_bytes(path: Path, payload: bytes) -> None:
 
 
 def write_shard(
-    path: Path, indices: np.ndarray, states: np.ndarray, actions: np.ndarray, discarded: list[dict]
+    path: Path,
+    indices: np.ndarray,
+    states: np.ndarray,
+    actions: np.ndarray,
+    discarded: list[dict],
+    physics: list[dict] | None = None,
 ) -> None:
-    """Write one shard atomically (a temporary file renamed into place)."""
+    """Write one shard atomically (a temporary file renamed into place); ``physics``: each
+    trajectory's physics draw, for randomised datasets."""
     tmp = path.with_name(path.name + ".tmp.npz")
+    extra = {} if physics is None else {"physics": np.array(json.dumps(physics))}
     np.savez(
         tmp,
         indices=indices,
         states=states.astype(np.float32),
         actions=actions.astype(np.float32),
         discarded=np.array(json.dumps(discarded)),
+        **extra,
     )
     os.replace(tmp, path)
 
@@ -147,13 +158,18 @@ def finalize(directory: Path, spec: dict, n_shards: int, rope: dict, extra: dict
     missing = [n for n in names if not (directory / n).exists()]
     if missing:
         raise RuntimeError(f"{len(missing)} shards missing in {directory}, e.g. {missing[0]}")
-    discarded, n_trajectories = [], 0
+    discarded, physics, n_trajectories = [], [], 0
     for name in names:
         shard = read_shard(directory / name)
         discarded.extend(json.loads(str(shard["discarded"])))
+        if "physics" in shard:
+            draws = json.loads(str(shard["physics"]))
+            physics.extend({"trajectory": int(k), **draw} for k, draw in zip(shard["indices"], draws))
         n_trajectories += len(shard["indices"])
     manifest = new_manifest(spec, rope)
     manifest.update(extra or {})
+    if physics:
+        manifest["physics"] = physics
     manifest.update(
         shards=names,
         n_trajectories=n_trajectories,

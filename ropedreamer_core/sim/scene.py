@@ -84,9 +84,14 @@ class RopeSceneConfig:
 
     def __post_init__(self) -> None:
         check_settings(self)
-        for name in ("link_length_m", "radius_m", "density_kg_m3", "timestep_s"):
+        for name in ("link_length_m", "radius_m", "density_kg_m3", "timestep_s", "capsule_friction", "floor_friction"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("joint_stiffness", "joint_damping", "joint_armature", "tolerance"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must not be negative, got {getattr(self, name)}")
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be at least 1, got {self.iterations}")
         if self.grasp_timeconst_s < 2 * self.timestep_s:
             raise ValueError(
                 f"grasp_timeconst_s ({self.grasp_timeconst_s} s) must be at least 2 timesteps ({2 * self.timestep_s} s)"
