@@ -17,7 +17,9 @@ apart about 2%, 10 mm apart about 8%; the default tolerance of 15% leaves room f
 from __future__ import annotations
 
 import numpy as np
+import torch
 
+from ropedreamer_core.denoise import smooth_ropes
 from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M
 from ropedreamer_core.plans import check_rope_state
 
@@ -41,7 +43,8 @@ def resample_rope(
     """The model's rope ``(L, 3)`` [m] of a perception rope ``points`` ``(N, 3)`` [m] in order.
 
     Points are placed at equal arc lengths along the polyline through ``points`` (consecutive
-    repeated points are dropped first), from end 0 to the model rope's far end, then chained
+    repeated points are dropped first, sensor noise smoothed by
+    :func:`~ropedreamer_core.denoise.smooth_ropes`), from end 0 to the model rope's far end, then chained
     so that consecutive points are exactly ``link_length_m`` apart: point i + 1 is one link
     from point i towards its arc-length position. ``ValueError`` (one line) for non-finite
     points, fewer than :data:`MIN_POINTS` distinct points, or a length off by more than
@@ -57,6 +60,8 @@ def resample_rope(
     points, steps = points[keep], steps[steps > 1e-9]
     if len(points) < MIN_POINTS:
         raise ValueError(f"a rope needs at least {MIN_POINTS} distinct points, got {len(points)}")
+    points = smooth_ropes(torch.from_numpy(points)).numpy()  # noise inflates the length
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     length = float(steps.sum())
     links = _links_spanned(length, n_points, link_length_m, length_tolerance)
     arc = np.concatenate([[0.0], np.cumsum(steps)])

@@ -163,3 +163,24 @@ def test_evaluate_reversed_numbers_every_rope_from_its_other_end(long_dataset_di
     assert "every rope numbered from its other end" in (tmp_path / "reversed" / "report.md").read_text()
     forward, backward = (next(iter(r["models"].values()))["rmse_mm_mean"] for r in reports.values())
     assert forward != backward  # an untrained model is not indifferent to the numbering
+
+
+@pytest.mark.slow
+def test_evaluate_with_noise_levels_tables_each_noisy_rmse_over_the_clean_one(long_dataset_dir, tmp_path):
+    from ropedreamer_core.evaluation.report import noisy_copy
+
+    write_checkpoint(tmp_path / "best.pt", long_dataset_dir)
+    report = evaluate(long_dataset_dir, [str(tmp_path / "best.pt")], tmp_path / "noise", noise_mm=(2.0, 20.0))
+    model = next(iter(report["models"].values()))
+    rows = model["noise"]
+    assert [row["sigma_mm"] for row in rows] == [2.0, 20.0]
+    for row in rows:
+        clean = [model["rmse_mm_mean"][s - 1] for s in row["steps"]]
+        assert row["ratio"] == pytest.approx([r / c for r, c in zip(row["rmse_mm"], clean)], rel=2e-3)
+    assert rows[0]["rmse_mm"] != rows[1]["rmse_mm"] and all(r != 1.0 for r in rows[1]["ratio"])
+    text = (tmp_path / "noise" / "report.md").read_text()
+    assert "Sensor noise on the warm-up ropes" in text and "| 20 |" in text
+    states = load_dataset(long_dataset_dir).states
+    noisy = noisy_copy(states, 2.0)
+    assert np.array_equal(noisy, noisy_copy(states, 2.0)) and not np.array_equal(noisy, noisy_copy(states, 2.0, seed=1))
+    assert 1e3 * float((noisy - states).std()) == pytest.approx(2.0, rel=0.05)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ropedreamer_core.commands.common import positive_int
+from ropedreamer_core.commands.common import CliError, positive_int
 from ropedreamer_core.progress import progress_bar
 
 
@@ -23,16 +23,37 @@ def add_parser(sub) -> None:
         help="also re-simulate every rollout from its last observed state (a reference row; ~3 s per rollout)",
     )
     p.add_argument("--workers", type=positive_int, default=1, help="simulation processes for --physics (default 1)")
-    p.add_argument("--split", choices=("train", "val", "test"), default="test")
+    p.add_argument(
+        "--split",
+        choices=("train", "val", "test", "all"),
+        default="test",
+        help="which trajectories (default test; all: every one, for a world the model never trained on)",
+    )
     p.add_argument(
         "--reversed",
         action="store_true",
         help="number every rope from its other end first (do forecasts depend on which end is point 0?)",
     )
+    p.add_argument(
+        "--noise-mm",
+        type=float,
+        nargs="+",
+        default=[],
+        metavar="SIGMA",
+        help="also forecast from warm-up ropes with Gaussian sensor noise of these σ per axis [mm], "
+        "e.g. 1 2 5: a table of each noisy RMSE over the clean one",
+    )
+    p.add_argument(
+        "--no-denoise",
+        action="store_true",
+        help="feed the models noisy ropes unsmoothed (to measure what the input smoothing gains)",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> None:
+    if any(not sigma > 0 for sigma in args.noise_mm):
+        raise CliError(f"--noise-mm levels must be positive, got {args.noise_mm}")
     from ropedreamer_core.evaluation.report import evaluate
     from ropedreamer_core.pretrained import default_checkpoint
 
@@ -48,6 +69,8 @@ def run(args: argparse.Namespace) -> None:
         workers=args.workers,
         physics_progress=progress_bar("physics", "rollout"),
         reversed_=args.reversed,
+        noise_mm=tuple(args.noise_mm),
+        denoise=not args.no_denoise,
     )
     if report["rollouts"] < args.rollouts:
         print(

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> None:
     from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M
 
     dataset = load_dataset(args.data)
-    states, actions = (dataset.states, dataset.actions) if args.split == "all" else dataset.subset(args.split)
+    states, actions = dataset.subset(args.split)
     states, actions = states[: args.trajectories], actions[: args.trajectories]
     tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M if args.held_tolerance_mm is None else 1e-3 * args.held_tolerance_mm
     rows = pairing_report(

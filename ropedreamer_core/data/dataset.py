@@ -31,7 +31,10 @@ class RopeDataset:
         return float(self.manifest["rope"]["link_length_m"])
 
     def split(self, name: str) -> np.ndarray:
-        """Trajectory numbers of split ``name`` (``train``, ``val`` or ``test``)."""
+        """Trajectory numbers of split ``name`` (``train``, ``val``, ``test``, or ``all``: every
+        trajectory, e.g. of another world a model never trained on)."""
+        if name == "all":
+            return np.arange(len(self.states), dtype=np.int64)
         if name not in self.manifest["split"]:
             raise KeyError(f"unknown split {name!r}; the dataset has {sorted(self.manifest['split'])}")
         return np.asarray(self.manifest["split"][name], dtype=np.int64)

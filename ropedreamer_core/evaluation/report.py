@@ -7,6 +7,10 @@ all 50 steps) and figures into the report directory: ``rmse_per_step.png`` (ever
 ``rmse_vs_<family>.png`` (RopeDreamer against each baseline family present, as in the paper's
 figure 3), ``topology_per_step.png``, ``latency.png`` (log scale) and ``overlay_t20.png`` (one
 rollout with a loop at step 20: truth black, RopeDreamer red, GA-Net blue, IN-BiLSTM green).
+
+With noise levels, each model also forecasts the same rollouts from warm-up ropes with Gaussian
+sensor noise (σ per axis, seeded by :data:`NOISE_SEED`; the truth stays clean), and the report's
+``noise`` table gives each noisy RMSE as a ratio to the same model's clean one.
 """
 
 from __future__ import annotations
@@ -42,6 +46,15 @@ NO_CHANGE = "no change (last observed state)"
 PHYSICS = "physics (re-simulated from the last observed state)"
 ROLLOUT_STRIDE = 23
 """Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
+NOISE_SEED = 0
+NOISE_STEPS = (1, 10, 50)
+"""Steps of the noise table."""
+
+
+def noisy_copy(states: np.ndarray, sigma_mm: float, seed: int = NOISE_SEED) -> np.ndarray:
+    """``states`` with Gaussian noise of ``sigma_mm`` [mm] per axis on every point (seeded)."""
+    noise = np.random.default_rng([seed, round(1000 * sigma_mm)]).standard_normal(states.shape)
+    return (states + 1e-3 * sigma_mm * noise).astype(states.dtype)
 
 
 def step_latency_ms(forecaster: Forecaster, states: np.ndarray, actions: np.ndarray, repeats: int = 200) -> float:
@@ -74,13 +87,17 @@ def evaluate(
     workers: int = 1,
     physics_progress: Callable[[int, int], None] | None = None,
     reversed_: bool = False,
+    noise_mm: tuple[float, ...] = (),
+    denoise: bool = True,
 ) -> dict:
     """Evaluate every checkpoint on the same rollouts; writes ``report.json``, ``report.md`` and
     the figures (:func:`write_figures`) and returns the report dict. With ``physics`` the
     rollouts are also re-simulated (:mod:`ropedreamer_core.evaluation.physics`, ``workers``
     processes) as a reference row; ``physics_progress(done, total)`` counts its rollouts. With
     ``reversed_`` every rope is numbered from its other end first (:func:`reverse_chain`): the
-    same rollouts, to check that forecasts do not depend on which end a rope's point 0 is."""
+    same rollouts, to check that forecasts do not depend on which end a rope's point 0 is.
+    ``noise_mm``: sensor noise levels [mm] for the noise table (module docstring); ``denoise``
+    False feeds the models the noisy ropes unsmoothed (:class:`ModelIO`), to measure the smoothing."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dataset = load_dataset(data_dir)
@@ -97,6 +114,7 @@ def evaluate(
         "data": str(data_dir),
         "split": split,
         "reversed": reversed_,
+        "denoise": denoise,
         "rollouts": int(len(starts)),
         "rollouts_requested": max_rollouts,
         "warmup": WARMUP,
@@ -108,6 +126,7 @@ def evaluate(
     for i, path in enumerate(checkpoints):
         checkpoint = load_checkpoint(path)
         checkpoint.check_rope(dataset.n_segments, dataset.link_length_m)
+        checkpoint.io.denoise = denoise
         forecaster = checkpoint.forecaster()
         predicted, _ = open_loop_forecasts(forecaster, states, actions, starts)
         run = Path(path).parent.name
@@ -125,6 +144,8 @@ def evaluate(
         if hasattr(checkpoint.model, "decode_recon"):
             recon = rmse_mm(*reconstructions(forecaster, states, actions, starts))
             entry["recon_mm_mean"], entry["recon_mm_std"] = round(float(recon.mean()), 3), round(float(recon.std()), 3)
+        if noise_mm:
+            entry["noise"] = noise_table(forecaster, states, actions, starts, truth, noise_mm, entry["rmse_mm_mean"])
         report["models"][label] = entry
         if progress:
             progress(i + 1, len(checkpoints))
@@ -149,6 +170,32 @@ def evaluate(
     (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     (out / "report.md").write_text(markdown_table(report))
     return report
+
+
+def noise_table(
+    forecaster: Forecaster,
+    states: np.ndarray,
+    actions: np.ndarray,
+    starts: np.ndarray,
+    truth: np.ndarray,
+    noise_mm: tuple[float, ...],
+    clean_rmse_mm: list[float],
+) -> list[dict]:
+    """Per noise level: RMSE mean [mm] at :data:`NOISE_STEPS` from noisy warm-up ropes, and its
+    ratio to the clean RMSE ``clean_rmse_mm`` (per step) of the same rollouts."""
+    rows = []
+    for sigma in noise_mm:
+        predicted, _ = open_loop_forecasts(forecaster, noisy_copy(states, sigma), actions, starts)
+        rmse = rmse_mm(predicted, truth).mean(0)
+        rows.append(
+            {
+                "sigma_mm": sigma,
+                "steps": list(NOISE_STEPS),
+                "rmse_mm": [round(float(rmse[s - 1]), 2) for s in NOISE_STEPS],
+                "ratio": [round(float(rmse[s - 1] / clean_rmse_mm[s - 1]), 3) for s in NOISE_STEPS],
+            }
+        )
+    return rows
 
 
 def write_figures(
@@ -224,4 +271,18 @@ def markdown_table(report: dict) -> str:
             latency = f"{1e3 * m['seconds_per_forecast'] / report['horizon']:.0f} (simulated)"
         links = f"{m['link_error_mm_mean'][TABLE_STEPS[-1] - 1]:.2f}" if "link_error_mm_mean" in m else "-"
         lines.append(f"| {name} | {rmse} | {topo} | {recon} | {links} | {latency} |")
+    noisy = [(name, m["noise"]) for name, m in report["models"].items() if m.get("noise")]
+    if noisy:
+        smoothing = "smoothed by the model input" if report.get("denoise", True) else "fed unsmoothed"
+        lines += [
+            "",
+            f"Sensor noise on the warm-up ropes (σ per axis, {smoothing}); the ratio to the same model's clean RMSE:",
+            "",
+            "| model | σ [mm] | " + " | ".join(f"RMSE t={s} [mm] (ratio)" for s in NOISE_STEPS) + " |",
+            "|---|---|" + "---|" * len(NOISE_STEPS),
+        ]
+        for name, rows in noisy:
+            for row in rows:
+                cells = " | ".join(f"{rmse:.1f} ({ratio:.2f}×)" for rmse, ratio in zip(row["rmse_mm"], row["ratio"]))
+                lines.append(f"| {name} | {row['sigma_mm']:g} | {cells} |")
     return "\n".join(lines) + "\n"

@@ -8,6 +8,9 @@ so a model is fed at inference exactly as it was in training.
 Shapes: points ``(B, W, L, 3)`` [m] in the world frame, actions ``(B, W-1, 3)`` rows
 ``[segment, dx_m, dy_m]``; model side: normalised state vectors ``(B, W, D)`` and normalised
 actions ``(B, W-1, 3)`` in the window frame of each window's first state.
+
+Observed ropes with sensor noise are smoothed before anything else (:mod:`ropedreamer_core.denoise`):
+exact chains, as the simulator and the perception front end's resampler give them, pass unchanged.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from ropedreamer_core import kinematics
+from ropedreamer_core.denoise import smooth_ropes
 from ropedreamer_core.models.base import ErrorFn, ModelConfig, state_error
 from ropedreamer_core.models.frames import (
     WindowFrame,
@@ -33,9 +37,12 @@ def as_tensor(x, device: torch.device, dtype: torch.dtype = torch.float32) -> to
 
 
 class ModelIO:
-    """World rope points and raw actions <-> what a model of ``config`` sees."""
+    """World rope points and raw actions <-> what a model of ``config`` sees.
 
-    def __init__(self, config: ModelConfig, normalizer: Normalizer):
+    ``denoise``: smooth noisy observed ropes (:func:`~ropedreamer_core.denoise.smooth_ropes`);
+    off only to measure what the smoothing gains."""
+
+    def __init__(self, config: ModelConfig, normalizer: Normalizer, denoise: bool = True):
         if normalizer.state_mean.shape != (config.state_dim,):
             raise ValueError(
                 f"normalisation statistics of size {tuple(normalizer.state_mean.shape)} do not fit "
@@ -43,6 +50,7 @@ class ModelIO:
             )
         self.config = config
         self.normalizer = normalizer
+        self.denoise = denoise
 
     @classmethod
     def fit(cls, config: ModelConfig, points: torch.Tensor, actions: torch.Tensor, window: int) -> "ModelIO":
@@ -60,7 +68,7 @@ class ModelIO:
         return cls(config, Normalizer.fit(vectors, actions_to_frame(moves, frame)))
 
     def to(self, device: torch.device | str) -> "ModelIO":
-        return ModelIO(self.config, self.normalizer.to(device))
+        return ModelIO(self.config, self.normalizer.to(device), self.denoise)
 
     @property
     def device(self) -> torch.device:
@@ -96,8 +104,11 @@ class ModelIO:
 
     def encode(self, points, actions) -> tuple[torch.Tensor, torch.Tensor, WindowFrame]:
         """Windows ``points (B, W, L, 3)`` and ``actions (B, W-1, 3)`` as the model sees them:
-        ``states (B, W, D)``, ``actions (B, W-1, 3)`` and the frame of each window."""
+        ``states (B, W, D)``, ``actions (B, W-1, 3)`` and the frame of each window (noisy ropes
+        smoothed first)."""
         points = self.check_points(points)
+        if self.denoise:
+            points = smooth_ropes(points)
         frame = self.frame(points[:, 0])
         return self.encode_states(points, frame), self.encode_actions(actions, frame), frame
 
