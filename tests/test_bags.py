@@ -302,3 +302,33 @@ def test_a_bag_killed_between_flushes_opens_even_after_a_full_chunk(trajectory, 
         stored = sum(1 for _ in reader.messages())
     assert 11 < stored < 4000  # beyond the last flush: everything in the chunks closed since
     assert len(read_rope_bag(killed).states) == stored
+
+
+def test_bag2data_makes_a_trackers_ropes_the_models_through_the_perception_front_end(short_trajectory, tmp_path):
+    """36 noisy points (2 mm) per frame, 3 frames per settled rope, bare actions: the ropes of the
+    model's 70 points, every action paired once, close to the simulated ropes."""
+    from ropedreamer_core.evaluation.perception_pairing import tracker_frame
+
+    _, truth = short_trajectory
+    rng = np.random.default_rng(5)
+    t, messages = 1000 * MS, []
+    for k, rope in enumerate(truth.states):
+        if k:
+            messages.append((t, "/rope/executed_action", encode_action_plan(truth.actions[k - 1][None])))
+        for frame in range(3):
+            t += 30 * MS
+            points = tracker_frame(rope.astype(np.float64), 36, 0.002, rng)
+            messages.append((t, "/rope/state", encode_pose_array(points, stamp=Stamp(100 + k, 30 * frame * MS))))
+        t += 100 * MS
+    with BagWriter(tmp_path / "bag") as bag:
+        for time_ns, topic, data in messages:
+            bag.write(topic, data, time_ns)
+    manifest = bags_to_dataset([tmp_path / "bag"], tmp_path / "data", actions_per_trajectory=15, rope_points=70)
+    assert manifest["replay"]["trajectories"] == 1 and manifest["replay"]["dropped_transitions"] == 0
+    assert manifest["spec"]["perceived"] == {"rope_points": 70, "link_length_m": 0.01}
+    data = load_dataset(tmp_path / "data")
+    assert data.states.shape == (1, 16, 70, 3) and np.array_equal(data.actions[0], truth.actions)
+    error_mm = 1e3 * np.sqrt(((data.states[0] - truth.states) ** 2).sum(-1).mean(-1))
+    assert error_mm.mean() < 3.5 and error_mm.max() < 5.0, error_mm  # measured 2.6 and 4.2 mm
+    links = np.linalg.norm(np.diff(data.states[0], axis=1), axis=-1)
+    assert np.allclose(links, 0.01, atol=1e-6)

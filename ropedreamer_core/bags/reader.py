@@ -25,7 +25,8 @@ from ropedreamer_core.messages.codec import (
     decode_plan_record,
     decode_pose_array,
 )
-from ropedreamer_core.pairing import Dropped, Pairing, Start, Step
+from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M, Dropped, Pairing, Start, Step
+from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
 
 STATE, EXECUTED, FORECAST, FORECAST_PLAN = (
     t.resolved() for t in (interfaces.STATE, interfaces.EXECUTED_ACTION, interfaces.FORECAST, interfaces.FORECAST_PLAN)
@@ -142,11 +143,15 @@ class Transitions:
     report: list[str]
 
 
-def pair_transitions(bag: RopeBag) -> Transitions:
+def pair_transitions(bag: RopeBag, ropes: RopeInput | None = None) -> Transitions:
     """Pair executed actions with the state changes they caused, by the rule the predictor uses
     online (:mod:`ropedreamer_core.pairing`), fed with the messages in the order the recorder
     received them. A change that cannot be paired, a sim reset or a change of rope size cuts
     the run there; what cannot be paired is dropped and reported, never mis-paired.
+
+    ``ropes``: the recorded ropes go through this :class:`~ropedreamer_core.perception.RopeInput`
+    first, as the predictor's do (a tracker's N noisy points and several frames per settled
+    rope become the model's L-point states); a frame it refuses is reported and skipped.
     """
     missing = [topic for topic in NEEDED if topic not in bag.topics]
     if missing:
@@ -166,15 +171,26 @@ def pair_transitions(bag: RopeBag) -> Transitions:
         if actions:
             runs.append((np.stack(states), np.stack(actions), stamps))
 
+    def state_events(time_ns: int, points: np.ndarray, stamp: Stamp) -> list:
+        if ropes is None:
+            return pairing.add_state(points, stamp)
+        try:
+            made, perceived = ropes.state(points, stamp)
+        except ValueError as error:
+            report.append(f"{time_ns} ns: {error}; frame refused")
+            return []
+        pairing.held_point_tolerance_m = PERCEPTION_HELD_POINT_TOLERANCE_M if perceived else HELD_POINT_TOLERANCE_M
+        return [] if made is None else pairing.add_state(*made)
+
     def settled():
         """``(receive time [ns], events)`` per message in arrival order, then the bag's end."""
         for time_ns, topic, k in arrivals:
-            yield (
-                time_ns,
-                pairing.add_state(bag.states[k][2], bag.states[k][1])
-                if topic == 0
-                else pairing.add_action(bag.executed[k][1]),
-            )
+            if topic == 0:
+                yield time_ns, state_events(time_ns, bag.states[k][2], bag.states[k][1])
+                continue
+            if ropes is not None:
+                ropes.front_end.action_executed()
+            yield time_ns, pairing.add_action(bag.executed[k][1])
         yield (arrivals[-1][0] if arrivals else 0), pairing.flush()
 
     for time_ns, events in settled():

@@ -19,6 +19,7 @@ from ropedreamer_core.bags.reader import (
 )
 from ropedreamer_core.data import manifest as manifest_io
 from ropedreamer_core.evaluation.metrics import rmse_mm, topology_matches
+from ropedreamer_core.perception import RopeInput
 
 
 def link_length_of(states: np.ndarray) -> float:
@@ -27,17 +28,25 @@ def link_length_of(states: np.ndarray) -> float:
 
 
 def bags_to_dataset(
-    bags: list[str | os.PathLike], out_dir: str | os.PathLike, actions_per_trajectory: int = 20, seed: int = 0
+    bags: list[str | os.PathLike],
+    out_dir: str | os.PathLike,
+    actions_per_trajectory: int = 20,
+    seed: int = 0,
+    rope_points: int = 0,
+    link_length_m: float = 0.01,
 ) -> dict:
     """Cut the paired transitions of ``bags`` into trajectories of ``actions_per_trajectory``
     actions and write them in the generator's dataset format; returns the manifest plus a
-    ``replay`` record (runs, trajectories, dropped transitions, warnings)."""
+    ``replay`` record (runs, trajectories, dropped transitions, warnings). ``rope_points`` L > 0:
+    the recorded ropes are a perception system's, made the model's ropes of L points
+    ``link_length_m`` apart by the perception front end (:class:`~ropedreamer_core.perception.RopeInput`,
+    ``auto``), as the predictor makes them online."""
     if actions_per_trajectory <= 0:
         raise ValueError(f"actions per trajectory must be positive, got {actions_per_trajectory}")
     states, actions, notes, lengths, dropped, resets = [], [], [], [], 0, 0
     for path in bags:
         bag = read_rope_bag(path)
-        pairs = pair_transitions(bag)
+        pairs = pair_transitions(bag, RopeInput(rope_points, link_length_m) if rope_points else None)
         notes += bag.warnings + pairs.report
         dropped += pairs.dropped
         resets += pairs.resets
@@ -56,13 +65,15 @@ def bags_to_dataset(
         raise ValueError("the bags hold ropes of different sizes; convert them separately")
     states, actions = np.stack(states).astype(np.float32), np.stack(actions).astype(np.float32)
     n, n_points = len(states), states.shape[2]
-    rope = manifest_io.rope_record(n_points, link_length_of(states))
+    rope = manifest_io.rope_record(n_points, link_length_m if rope_points else link_length_of(states))
     spec = {
         "source": "bags",
         "bags": [str(b) for b in bags],
         "actions_per_trajectory": actions_per_trajectory,
         "seed": seed,
     }
+    if rope_points:  # only then: datasets converted before keep their specs
+        spec["perceived"] = {"rope_points": rope_points, "link_length_m": link_length_m}
     out = Path(out_dir)
     manifest_io.prepare_directory(out, spec, rope)
     manifest_io.write_shard(out / manifest_io.shard_name(0), np.arange(n), states, actions, [])
