@@ -269,3 +269,34 @@ def test_reversal_augmentation_is_deterministic_and_resumes_runs_saved_before_it
     with pytest.raises(ValueError, match=r"other settings \(reverse\)"):
         train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=2, reverse=True))
     assert train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(one_epoch, epochs=2))["epoch"] == 2
+
+
+def test_replay_adds_the_replay_datasets_trajectories_cut_to_the_datas_length(
+    tiny_dataset_dir, long_dataset_dir, tmp_path
+):
+    from ropedreamer_core.data.dataset import load_dataset
+    from ropedreamer_core.training.trainer import Split, _with_replay
+
+    own = Split.of(load_dataset(tiny_dataset_dir), "train")  # 3 trajectories of 20 actions
+    config = dataclasses.replace(TINY, replay=str(long_dataset_dir), replay_trajectories=2)
+    mixed = _with_replay(own, config, 10, 0.01)
+    replay = load_dataset(long_dataset_dir)  # 3 trajectories of 60 actions: 3 pieces each
+    assert mixed.points.shape == (3 + 2 * 3, 21, 10, 3) and mixed.actions.shape == (9, 20, 3)
+    assert torch.equal(mixed.points[:3], own.points)
+    assert torch.equal(mixed.points[3 + 2], torch.from_numpy(replay.states[0, 20:41]))  # piece 1 of trajectory 0
+    assert torch.equal(mixed.actions[3 + 1], torch.from_numpy(replay.actions[1, 0:20]))  # piece 0 of trajectory 1
+    batches = {}
+    for n in (0, 1):
+        seen = []
+        train(
+            tiny_dataset_dir,
+            tmp_path / f"replay{n}",
+            dataclasses.replace(
+                TINY, epochs=1, batch_size=1, replay=str(long_dataset_dir) if n else "", replay_trajectories=1
+            ),
+            progress=lambda d, t, _: seen.append(t),
+        )
+        batches[n] = seen[-1]
+    assert batches[1] == batches[0] + 3  # one window per 20-action trajectory, three pieces replayed
+    with pytest.raises(ValueError, match="trajectories of 20 actions, fewer than the data's 60"):
+        train(long_dataset_dir, tmp_path / "short", dataclasses.replace(TINY, replay=str(tiny_dataset_dir)))

@@ -108,6 +108,14 @@ class TrainConfig:
     train_trajectories: int = setting(
         0, "train on the first N trajectories of the training split (learning curves; 0: all)", low=0
     )
+    replay: str = setting(
+        "",
+        "also train on every trajectory of this dataset (e.g. the paper's scene while adapting to your rope, "
+        "against forgetting); trajectories longer than the data's are cut to its length; never validated on",
+    )
+    replay_trajectories: int = setting(
+        0, "use at most this many of the replay dataset's trajectories, the first ones (0: all)", low=0
+    )
     init: str = setting(
         "",
         "start from this checkpoint's model, weights and normalisation (same model) instead of from scratch: "
@@ -336,6 +344,8 @@ def _train(
         train_split = Split(
             train_split.points[: config.train_trajectories], train_split.actions[: config.train_trajectories]
         )
+    if config.replay:
+        train_split = _with_replay(train_split, config, dataset.n_segments, dataset.link_length_m)
     torch.manual_seed(config.seed)
     model = build_model(model_cfg)
     if source is not None:
@@ -471,6 +481,32 @@ def _model_config(config: TrainConfig, n_segments: int, link_length_m: float, so
             f"--init {config.init} works in the {source.model.config.frame} frame; fine-tuning cannot change it"
         )
     return dataclasses.replace(source.model.config, **overrides)
+
+
+def _with_replay(train_split: Split, config: TrainConfig, n_segments: int, link_length_m: float) -> Split:
+    """``train_split`` and the trajectories of ``config.replay`` (at most ``replay_trajectories``),
+    each cut into as many pieces of the training split's length as it holds."""
+    replay = load_dataset(config.replay)
+    if replay.n_segments != n_segments or abs(replay.link_length_m - link_length_m) > 1e-9:
+        raise ValueError(
+            f"--replay {config.replay} holds ropes of {replay.n_segments} segments of "
+            f"{1e3 * replay.link_length_m:g} mm, not {n_segments} of {1e3 * link_length_m:g} mm"
+        )
+    states, actions = replay.states, replay.actions
+    if config.replay_trajectories:
+        states, actions = states[: config.replay_trajectories], actions[: config.replay_trajectories]
+    length = train_split.actions.shape[1]
+    pieces = actions.shape[1] // length
+    if pieces == 0:
+        raise ValueError(
+            f"--replay {config.replay} has trajectories of {actions.shape[1]} actions, fewer than the data's {length}"
+        )
+    cut_states = np.concatenate([states[:, k * length : (k + 1) * length + 1] for k in range(pieces)])
+    cut_actions = np.concatenate([actions[:, k * length : (k + 1) * length] for k in range(pieces)])
+    return Split(
+        torch.cat([train_split.points, torch.from_numpy(cut_states)]),
+        torch.cat([train_split.actions, torch.from_numpy(cut_actions)]),
+    )
 
 
 def _init_checkpoint(config: TrainConfig, n_segments: int, link_length_m: float) -> Checkpoint:
