@@ -300,3 +300,20 @@ def test_replay_adds_the_replay_datasets_trajectories_cut_to_the_datas_length(
     assert batches[1] == batches[0] + 3  # one window per 20-action trajectory, three pieces replayed
     with pytest.raises(ValueError, match="trajectories of 20 actions, fewer than the data's 60"):
         train(long_dataset_dir, tmp_path / "short", dataclasses.replace(TINY, replay=str(tiny_dataset_dir)))
+
+
+def test_train_parts_trains_the_named_parts_and_freezes_the_others(tiny_dataset_dir, tmp_path):
+    config = dataclasses.replace(TINY, epochs=1, train_parts="gru, prior_net")
+    train(tiny_dataset_dir, tmp_path / "scratch", dataclasses.replace(TINY, epochs=1))
+    start = load_checkpoint(tmp_path / "scratch" / "last.pt").model
+    tuned = dataclasses.replace(config, init=str(tmp_path / "scratch" / "last.pt"))
+    train(tiny_dataset_dir, tmp_path / "tuned", tuned)
+    after = load_checkpoint(tmp_path / "tuned" / "last.pt").model
+    changed = {
+        name.split(".")[0]
+        for (name, a), b in zip(start.state_dict().items(), after.state_dict().values())
+        if not torch.equal(a, b)
+    }
+    assert changed == {"gru", "prior_net"}
+    with pytest.raises(ValueError, match="--train-parts 'gru,decoder': RSSM has the parts .*recon_decoder"):
+        train(tiny_dataset_dir, tmp_path / "bad", dataclasses.replace(TINY, train_parts="gru,decoder"))

@@ -116,6 +116,11 @@ class TrainConfig:
     replay_trajectories: int = setting(
         0, "use at most this many of the replay dataset's trajectories, the first ones (0: all)", low=0
     )
+    train_parts: str = setting(
+        "",
+        "train only these parts of the model, comma-separated (e.g. gru,prior_net,pred_decoder: the open-loop "
+        "path of an RSSM; the others stay frozen); empty: every part",
+    )
     init: str = setting(
         "",
         "start from this checkpoint's model, weights and normalisation (same model) instead of from scratch: "
@@ -354,7 +359,7 @@ def _train(
     else:
         io = ModelIO.fit(model_cfg, train_split.points, train_split.actions, config.window)
     train_split, val_split, io, model = train_split.to(dev), val_split.to(dev), io.to(dev), model.to(dev)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    optimizer = torch.optim.Adam(_trained_parameters(model, config.train_parts), lr=config.lr)
     step = LossModule(model)
     if ranks.distributed:
         n_val_windows = len(fixed_windows(val_split.points.shape[0], n_states, config.window))
@@ -481,6 +486,22 @@ def _model_config(config: TrainConfig, n_segments: int, link_length_m: float, so
             f"--init {config.init} works in the {source.model.config.frame} frame; fine-tuning cannot change it"
         )
     return dataclasses.replace(source.model.config, **overrides)
+
+
+def _trained_parameters(model: torch.nn.Module, parts: str) -> list[torch.nn.Parameter]:
+    """The parameters of the named top-level ``parts`` of ``model`` (all for ""), the others
+    frozen; ``ValueError`` naming the model's parts for an unknown one."""
+    if not parts:
+        return list(model.parameters())
+    names = [name.strip() for name in parts.split(",") if name.strip()]
+    children = dict(model.named_children())
+    unknown = [name for name in names if name not in children]
+    if unknown or not names:
+        raise ValueError(f"--train-parts {parts!r}: {type(model).__name__} has the parts {', '.join(children)}")
+    model.requires_grad_(False)
+    for name in names:
+        children[name].requires_grad_(True)
+    return [p for p in model.parameters() if p.requires_grad]
 
 
 def _with_replay(train_split: Split, config: TrainConfig, n_segments: int, link_length_m: float) -> Split:
