@@ -317,3 +317,15 @@ def test_train_parts_trains_the_named_parts_and_freezes_the_others(tiny_dataset_
     assert changed == {"gru", "prior_net"}
     with pytest.raises(ValueError, match="--train-parts 'gru,decoder': RSSM has the parts .*recon_decoder"):
         train(tiny_dataset_dir, tmp_path / "bad", dataclasses.replace(TINY, train_parts="gru,decoder"))
+
+
+def test_the_adapt_preset_fine_tunes_with_small_batches_and_a_small_constant_lr(tiny_dataset_dir, tmp_path, capsys):
+    train(tiny_dataset_dir, tmp_path / "base", dataclasses.replace(TINY, epochs=1))
+    out = tmp_path / "adapted"
+    args = ["train", "--data", str(tiny_dataset_dir), "--model", "rssm-tiny", "--out", str(out), "--preset", "adapt"]
+    args += ["--init", str(tmp_path / "base" / "best.pt"), "--window", "12", "--pred-horizon", "4", "--epochs", "2"]
+    assert main(args) == 0
+    saved = load_checkpoint(out / "last.pt").training["config"]
+    assert (saved["lr"], saved["lr_schedule"], saved["batch_size"], saved["mirror"]) == (1e-5, "constant", 16, True)
+    assert (saved["epochs"], saved["patience"], saved["max_minutes"]) == (2, 15, 10.0)  # a flag overrides it
+    assert len(metrics_rows(out)) == 2

@@ -20,8 +20,9 @@ def add_parser(sub) -> None:
         choices=tuple(PRESETS),
         default="paper",
         help=(
-            "training recipe: paper (default: the paper's settings) or fit (lr 3e-4 with warm-up and cosine decay, "
-            "batch 64, mirror augmentation, bf16); the flags below override it"
+            "training recipe: paper (default: the paper's settings), fit (lr 3e-4 with warm-up and cosine decay, "
+            "batch 64, mirror augmentation, bf16) or adapt (fine-tuning --init on a few recorded trajectories: "
+            "lr 1e-5, batch 16, mirror, at most 100 epochs and 10 minutes); the flags below override it"
         ),
     )
     add_arguments(p, TrainConfig, unset=True)
