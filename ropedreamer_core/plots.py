@@ -194,3 +194,27 @@ def plot_learning_curve(
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_reliability(record: dict, path: str | os.PathLike, title: str = "") -> None:
+    """Coverage of the sampled forecasts' q-radii against q, at the record's steps: raw (solid)
+    and calibrated (dashed, when the record has it); the diagonal is calibrated."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.0, 4.6))
+    quantiles = np.asarray(record["quantiles"])
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, label="calibrated")
+    for k, step in enumerate(record["steps"]):
+        color = f"C{k}"
+        ax.plot(quantiles, np.asarray(record["coverage"])[:, step - 1], "o-", color=color, label=f"t={step}")
+        if "coverage_calibrated" in record:
+            fitted = np.asarray(record["coverage_calibrated"])[:, step - 1]
+            ax.plot(quantiles, fitted, "s--", color=color, label=f"t={step}, calibrated")
+    ax.set_xlabel("nominal share q of the samples within the radius")
+    ax.set_ylabel("share of true points within it")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,4 +1,5 @@
-"""Chosen trajectories of a dataset, finished or not, as a dataset whose test split holds them all.
+"""Chosen trajectories of a dataset, finished or not, as a dataset whose test split holds them all
+(``--as val``: its validation split, e.g. to calibrate on).
 
 ``--take NAME[:START:STOP]`` picks split NAME (``train``, ``val``, ``test``) of the source's
 spec, or the slice START:STOP of it (in trajectory order); repeatable. Two uses:
@@ -11,7 +12,7 @@ spec, or the slice START:STOP of it (in trajectory order); repeatable. Two uses:
   --train-trajectories 40``).
 
 The source directory, its spec, the picks and the original trajectory numbers are recorded under
-the new manifest's ``subset``; train and val are empty::
+the new manifest's ``subset``; the other splits are empty::
 
     .venv/bin/python tools/subset_dataset.py data/ds2000 data/ds2000_test_so_far --take test
     ropedreamer evaluate --data data/ds2000_test_so_far --split test ...
@@ -41,6 +42,7 @@ def main() -> None:
     parser.add_argument("source", type=Path, help="a dataset directory, finished or not")
     parser.add_argument("out", type=Path, help="new dataset directory")
     parser.add_argument("--take", action="append", required=True, help="split[:start:stop] to take (repeatable)")
+    parser.add_argument("--as", dest="role", choices=("test", "val"), default="test", help="the split that holds them")
     args = parser.parse_args()
     source = manifest_io.read_manifest(args.source)
     spec = source["spec"]
@@ -62,7 +64,7 @@ def main() -> None:
     manifest_io.write_shard(args.out / manifest_io.shard_name(0), np.arange(n), np.stack(states), np.stack(actions), [])
     subset = {"source": str(args.source), "source_spec": spec, "take": args.take, "trajectories": original}
     manifest = manifest_io.finalize(args.out, own_spec, 1, source["rope"], extra={"subset": subset})
-    manifest["split"] = {"train": [], "val": [], "test": list(range(n))}
+    manifest["split"] = {"train": [], "val": [], "test": [], args.role: list(range(n))}
     manifest_io.write_manifest(args.out, manifest)
     print(f"{n} of the {len(wanted)} trajectories of {', '.join(args.take)} in {args.source} written to {args.out}")
 

@@ -44,6 +44,14 @@ def add_parser(sub) -> None:
         "e.g. 1 2 5: a table of each noisy RMSE over the clean one",
     )
     p.add_argument(
+        "--samples",
+        type=positive_int,
+        default=0,
+        metavar="N",
+        help="also draw N forecasts per rollout from each stochastic model's prior: coverage of their "
+        "50%%/90%% radii, spread against error, a reliability figure (docs/uncertainty.md)",
+    )
+    p.add_argument(
         "--no-denoise",
         action="store_true",
         help="feed the models noisy ropes unsmoothed (to measure what the input smoothing gains)",
@@ -71,6 +79,7 @@ def run(args: argparse.Namespace) -> None:
         reversed_=args.reversed,
         noise_mm=tuple(args.noise_mm),
         denoise=not args.no_denoise,
+        samples=args.samples,
     )
     if report["rollouts"] < args.rollouts:
         print(

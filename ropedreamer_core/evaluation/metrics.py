@@ -44,3 +44,20 @@ def accuracy_on_crossing_states(matches: np.ndarray, crossing: np.ndarray) -> li
     crossing (``crossing (R, H)``); None at steps without any."""
     hits, counts = (matches & crossing).sum(0), crossing.sum(0)
     return [round(float(h / c), 4) if c else None for h, c in zip(hits, counts)]
+
+
+def coverage(mean: np.ndarray, radius: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Share of true points within each radius around the forecast mean: ``mean (B, H, L, 3)``
+    [m], ``radius (B, Q, H, L)`` [m] (:func:`ropedreamer_core.uncertainty.spread_of`), ``truth
+    (B, H, L, 3)`` [m] -> ``(Q, H)``."""
+    error = np.linalg.norm(np.asarray(truth, dtype=np.float64) - mean, axis=-1)  # (B, H, L)
+    return (error[:, None] <= radius).mean(axis=(0, 3))
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float | None:
+    """Spearman's rank correlation of two 1-D arrays (ties broken by order); None for fewer than
+    3 values."""
+    if len(a) < 3:
+        return None
+    rank = lambda x: np.argsort(np.argsort(np.asarray(x)))  # noqa: E731
+    return float(np.corrcoef(rank(a), rank(b))[0, 1])

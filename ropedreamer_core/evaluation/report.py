@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from ropedreamer_core.data.dataset import load_dataset
+from ropedreamer_core.evaluation.calibration import sampled_spreads, uncertainty_metrics
 from ropedreamer_core.evaluation.metrics import (
     accuracy_on_crossing_states,
     has_crossing,
@@ -89,6 +90,7 @@ def evaluate(
     reversed_: bool = False,
     noise_mm: tuple[float, ...] = (),
     denoise: bool = True,
+    samples: int = 0,
 ) -> dict:
     """Evaluate every checkpoint on the same rollouts; writes ``report.json``, ``report.md`` and
     the figures (:func:`write_figures`) and returns the report dict. With ``physics`` the
@@ -97,7 +99,10 @@ def evaluate(
     ``reversed_`` every rope is numbered from its other end first (:func:`reverse_chain`): the
     same rollouts, to check that forecasts do not depend on which end a rope's point 0 is.
     ``noise_mm``: sensor noise levels [mm] for the noise table (module docstring); ``denoise``
-    False feeds the models the noisy ropes unsmoothed (:class:`ModelIO`), to measure the smoothing."""
+    False feeds the models the noisy ropes unsmoothed (:class:`ModelIO`), to measure the smoothing.
+    ``samples`` n > 0: the stochastic models also forecast n samples per rollout from their prior,
+    and the report's ``uncertainty`` record measures their calibration
+    (:mod:`ropedreamer_core.evaluation.calibration`; ``reliability_<run>.png``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dataset = load_dataset(data_dir)
@@ -144,6 +149,13 @@ def evaluate(
         if hasattr(checkpoint.model, "decode_recon"):
             recon = rmse_mm(*reconstructions(forecaster, states, actions, starts))
             entry["recon_mm_mean"], entry["recon_mm_std"] = round(float(recon.mean()), 3), round(float(recon.std()), 3)
+        if samples and forecaster.samples:
+            spread, rms, seconds = sampled_spreads(forecaster, states, actions, starts, samples)
+            record = uncertainty_metrics(spread, rms, truth, entry["rmse_mm_mean"], checkpoint.calibration)
+            entry["uncertainty"] = {"samples": samples, "seconds_per_rollout": round(seconds, 4), **record}
+            from ropedreamer_core.plots import plot_reliability
+
+            plot_reliability(record, out / f"reliability_{run}.png", title=f"{label}: {samples} samples per rollout")
         if noise_mm:
             entry["noise"] = noise_table(forecaster, states, actions, starts, truth, noise_mm, entry["rmse_mm_mean"])
         report["models"][label] = entry
@@ -243,6 +255,41 @@ def _split_words(report: dict) -> str:
     return words + ", every rope numbered from its other end" if report.get("reversed") else words
 
 
+def _or_dash(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"
+
+
+def uncertainty_table(report: dict) -> list[str]:
+    """Lines of the report's calibration table (models with an ``uncertainty`` record)."""
+    rows = [(name, m["uncertainty"]) for name, m in report["models"].items() if m.get("uncertainty")]
+    if not rows:
+        return []
+    steps = rows[0][1]["steps"]
+    cells = [f"{int(100 * q)}% covers t={s}" for q in (0.5, 0.9) for s in steps]
+    lines = [
+        "",
+        "Sampled forecasts: share of true points within the per-point 50% and 90% radii of the samples "
+        "(calibrated: after the checkpoint's calibration), the sample mean's RMSE over the plain forecast's, "
+        "and Spearman's correlation of spread and error across rollouts:",
+        "",
+        "| model | samples | " + " | ".join(cells) + " | mean/plain t=10 | t=50 | Spearman t=50 |",
+        "|---|---|" + "---|" * (len(cells) + 3),
+    ]
+    for name, u in rows:
+        quantiles = u["quantiles"]
+        for key, words in (("coverage", ""), ("coverage_calibrated", ", calibrated")):
+            if key not in u:
+                continue
+            shares = [u[key][quantiles.index(q)][s - 1] for q in (0.5, 0.9) for s in steps]
+            ratios = dict(zip(u["steps"], u["sample_mean_over_plain"]))
+            lines.append(
+                f"| {name}{words} | {u['samples']} | "
+                + " | ".join(f"{100 * c:.0f}%" for c in shares)
+                + f" | {ratios[10]:.2f} | {ratios[50]:.2f} | {_or_dash(u['spread_error_spearman'][-1])} |"
+            )
+    return lines
+
+
 def markdown_table(report: dict) -> str:
     """The report as a Markdown table: RMSE mean +- std and topology accuracy at TABLE_STEPS."""
     head = (
@@ -271,6 +318,7 @@ def markdown_table(report: dict) -> str:
             latency = f"{1e3 * m['seconds_per_forecast'] / report['horizon']:.0f} (simulated)"
         links = f"{m['link_error_mm_mean'][TABLE_STEPS[-1] - 1]:.2f}" if "link_error_mm_mean" in m else "-"
         lines.append(f"| {name} | {rmse} | {topo} | {recon} | {links} | {latency} |")
+    lines += uncertainty_table(report)
     noisy = [(name, m["noise"]) for name, m in report["models"].items() if m.get("noise")]
     if noisy:
         smoothing = "smoothed by the model input" if report.get("denoise", True) else "fed unsmoothed"

@@ -5,7 +5,8 @@ Keys: ``format`` ("ropedreamer-checkpoint"), ``format_version``, ``kind`` (model
 ``normalizer`` (tensors of the :class:`Normalizer` of its :class:`ModelIO`; config + normaliser
 rebuild the ModelIO), ``data`` (manifest hash and path of the training
 data), ``training`` (epoch, metrics history, train config; ``optimizer`` state in ``last.pt``
-files) and ``versions``.
+files), ``versions`` and, in calibrated checkpoints only, ``calibration``
+(:class:`~ropedreamer_core.uncertainty.Calibration` as plain lists, :func:`with_calibration`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import FAMILIES, family_of
+from ropedreamer_core.uncertainty import Calibration
 
 FORMAT = "ropedreamer-checkpoint"
 FORMAT_VERSION = 1
@@ -40,6 +42,8 @@ class Checkpoint:
     data: dict
     training: dict
     path: str
+    calibration: Calibration | None = None
+    """Scales of the sampled forecasts' radii, fitted on a validation split (``ropedreamer calibrate``)."""
 
     def forecaster(self, path: str = "eager") -> Forecaster:
         """A :class:`Forecaster` of this model; ``path="fast"`` for the fast inference path."""
@@ -124,11 +128,26 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu")
         raise CheckpointError(f"{path}: normalisation statistics lack {error}") from None
     if normalizer.state_mean.shape != (config.state_dim,):
         raise CheckpointError(f"{path}: normalisation statistics do not fit a rope of {config.n_segments} segments")
+    try:
+        calibration = Calibration.from_dict(payload["calibration"]) if "calibration" in payload else None
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{path}: its calibration is unreadable ({error})") from None
     return Checkpoint(
         name=payload["name"],
+        calibration=calibration,
         model=model.to(device).eval(),
         io=ModelIO(config, normalizer).to(device),
         data=payload["data"],
         training=payload["training"],
         path=str(path),
     )
+
+
+def with_calibration(source: str | os.PathLike, out: str | os.PathLike, calibration: Calibration) -> None:
+    """Write checkpoint ``source`` again as ``out`` with ``calibration`` (atomically)."""
+    payload = read_checkpoint_dict(source)
+    payload["calibration"] = calibration.to_dict()
+    out = Path(out)
+    tmp = out.with_name(out.name + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, out)

@@ -19,7 +19,7 @@ import torch
 
 from ropedreamer_core.models.fast import fast_path
 from ropedreamer_core.models.frames import WindowFrame
-from ropedreamer_core.models.io import ModelIO
+from ropedreamer_core.models.io import ModelIO, as_tensor
 
 
 class Belief(NamedTuple):
@@ -104,6 +104,30 @@ class Forecaster:
         ``steps`` (indices into the plan's H steps, e.g. ``[-1]`` for the last) decodes only those:
         ``(B, len(steps), L, 3)``; the fast path of the paper's RSSM skips decoding the others."""
         return self.io.decode(self._rollout(belief, plan, steps), belief.frame)
+
+    @property
+    def samples(self) -> bool:
+        """Whether the model has a prior to draw forecasts from (the stochastic RSSMs)."""
+        config = self.model.config
+        return hasattr(self.model, "prior_z") and bool(getattr(config, "stochastic", False))
+
+    @torch.no_grad()
+    def forecast_samples(self, belief: Belief, plan, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``n`` forecasts of ``plan (B, H, 3)`` drawn from the model's prior: points ``(B, n, H, L, 3)``
+        [m], batch-major. Every sample starts from the same belief and draws its own z at each step
+        (``generator`` seeds them); through the model's PyTorch modules (the fast path forecasts the
+        prior's mean only). ``ValueError`` for a model without a prior."""
+        if not self.samples:
+            raise ValueError(f"{type(self.model).__name__} has no stochastic prior to draw forecasts from")
+        if n < 1:
+            raise ValueError(f"n must be at least 1, got {n}")
+        batch = belief.frame.yaw.shape[0]
+        repeat = lambda x: x.repeat_interleave(n, dim=0)  # noqa: E731
+        many = Belief(type(belief.latent)(*map(repeat, belief.latent)), WindowFrame(*map(repeat, belief.frame)))
+        actions = self.io.encode_actions(repeat(as_tensor(plan, self.device)), many.frame)
+        states = self.model.rollout(many.latent, actions, sample=True, generator=generator)
+        points = self.io.decode(states, many.frame)
+        return points.reshape(batch, n, *points.shape[1:])
 
     @torch.no_grad()
     def forecast_poses(self, belief: Belief, plan) -> tuple[torch.Tensor, torch.Tensor]:

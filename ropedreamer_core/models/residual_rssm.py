@@ -159,14 +159,21 @@ class ResidualRSSM(RSSM):
         """Not defined here: a forecast step is a change of the previous rope (:meth:`step_state`)."""
         raise TypeError("RopeDreamer-Res decodes a forecast step from the previous rope: use step_state or rollout")
 
-    def rollout(self, start: ResidualLatent, actions: torch.Tensor) -> torch.Tensor:
+    def rollout(
+        self,
+        start: ResidualLatent,
+        actions: torch.Tensor,
+        sample: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
         """Predicted states ``(B, H, 3 L)`` of an open-loop rollout of ``actions (B, H, 3)`` from
-        ``start`` (z follows the prior mean; each step is a change of the previous rope)."""
+        ``start`` (z follows the prior mean, or draws from the prior with ``sample``; each step is a
+        change of the previous rope)."""
         gates = self.action_gates(actions)
         latent, state, states = Latent(start.h, start.z), start.state, []
         for t in range(actions.shape[1]):
             h = self.transition(latent, gates[:, t])
-            latent = Latent(h, self.prior(h).mean)
+            latent = Latent(h, self.prior_z(h, sample, generator))
             state = self.step_state(latent.h, latent.z, state, actions[:, t])
             states.append(state)
         return torch.stack(states, dim=1)

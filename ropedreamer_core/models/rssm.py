@@ -187,22 +187,33 @@ class RSSM(nn.Module):
             Gaussian(stack([p.mean for p in posteriors]), stack([p.std for p in posteriors])),
         )
 
-    def imagine(self, start: Latent, actions: torch.Tensor) -> Latent:
+    def prior_z(self, h: torch.Tensor, sample: bool, generator: torch.Generator | None = None) -> torch.Tensor:
+        """The open-loop z after ``h``: the prior's mean, or a draw from it (``sample``)."""
+        prior = self.prior(h)
+        if not sample:
+            return prior.mean
+        return prior.mean + prior.std * torch.randn(prior.std.shape, generator=generator, device=h.device)
+
+    def imagine(
+        self, start: Latent, actions: torch.Tensor, sample: bool = False, generator: torch.Generator | None = None
+    ) -> Latent:
         """Open-loop rollout of ``actions (B, H, 3)`` from ``start``; returns ``h, z (B, H, ...)``
-        for steps t+1..t+H (z = prior mean)."""
+        for steps t+1..t+H (z = prior mean, or drawn from the prior with ``sample``)."""
         latent = start
         gates = self.action_gates(actions)
         hs, zs = [], []
         for t in range(actions.shape[1]):
             h = self.transition(latent, gates[:, t])
-            latent = Latent(h, self.prior(h).mean)
+            latent = Latent(h, self.prior_z(h, sample, generator))
             hs.append(h)
             zs.append(latent.z)
         return Latent(torch.stack(hs, dim=1), torch.stack(zs, dim=1))
 
-    def rollout(self, start: Latent, actions: torch.Tensor) -> torch.Tensor:
+    def rollout(
+        self, start: Latent, actions: torch.Tensor, sample: bool = False, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """Predicted state vectors ``(B, H, D)`` of an open-loop rollout (see :meth:`imagine`)."""
-        imagined = self.imagine(start, actions)
+        imagined = self.imagine(start, actions, sample, generator)
         return self.decode_pred(imagined.h, imagined.z)
 
     def beliefs_at(self, filtered: Filtered, states: torch.Tensor, steps: list[int]) -> Latent:

@@ -1,0 +1,84 @@
+"""Forecast uncertainty: the spread of forecasts drawn from the RSSM's prior, and its calibration.
+
+:meth:`~ropedreamer_core.models.forecaster.Forecaster.forecast_samples` draws n forecasts of a
+plan; here they become, per step and rope point, the samples' mean and the radius around it
+that holds a share q of them (:func:`spread_of`). A radius is *calibrated* when the true point
+falls inside it a share q of the time. The raw prior is far from that (its spread at t = 1 is a
+fraction of a millimetre, docs/uncertainty.md), so :class:`Calibration` scales each step's and
+quantile's radius by a factor fitted on a validation split, and a checkpoint carries it.
+
+Shapes: samples ``(B, n, H, L, 3)`` [m]; mean ``(B, H, L, 3)`` [m]; radius ``(B, Q, H, L)`` [m]
+for the ``Q`` quantiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+QUANTILES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+"""The shares of samples the radii hold: the reliability figure's; the reports quote 0.5 and 0.9."""
+
+
+class Spread(NamedTuple):
+    """Per step and point: the samples' ``mean (B, H, L, 3)`` [m] and ``radius (B, Q, H, L)`` [m]."""
+
+    mean: np.ndarray
+    radius: np.ndarray
+
+
+def spread_of(samples: np.ndarray, quantiles: tuple[float, ...] = QUANTILES) -> Spread:
+    """The mean of ``samples (B, n, H, L, 3)`` [m] and, per quantile q, the q-quantile of the
+    samples' distances from it at each step and point."""
+    samples = np.asarray(samples, dtype=np.float64)
+    mean = samples.mean(axis=1)
+    distance = np.linalg.norm(samples - mean[:, None], axis=-1)  # (B, n, H, L)
+    radius = np.quantile(distance, quantiles, axis=1)  # (Q, B, H, L)
+    return Spread(mean, np.moveaxis(radius, 0, 1))
+
+
+def rms_spread_m(samples: np.ndarray) -> np.ndarray:
+    """Per rollout and step, the RMS over points and samples of the samples' distance from their
+    mean [m]: ``(B, n, H, L, 3)`` -> ``(B, H)``."""
+    samples = np.asarray(samples, dtype=np.float64)
+    squared = np.square(samples - samples.mean(axis=1, keepdims=True)).sum(-1)  # (B, n, H, L)
+    return np.sqrt(squared.mean(axis=(1, 3)))
+
+
+@dataclasses.dataclass(frozen=True)
+class Calibration:
+    """Per quantile and step, the factor ``scale (Q, H)`` that makes the radius hold a share q of
+    the true points on the split it was fitted on."""
+
+    quantiles: tuple[float, ...]
+    scale: np.ndarray
+
+    @classmethod
+    def fit(cls, spread: Spread, truth: np.ndarray, quantiles: tuple[float, ...] = QUANTILES) -> "Calibration":
+        """The factors from forecasts ``spread`` of ``truth (B, H, L, 3)`` [m] (a validation split):
+        per step, the q-quantile of (true distance / radius) over rollouts and points."""
+        error = np.linalg.norm(np.asarray(truth, dtype=np.float64) - spread.mean, axis=-1)  # (B, H, L)
+        ratio = error[:, None] / np.maximum(spread.radius, 1e-9)  # (B, Q, H, L)
+        scale = np.stack([np.quantile(ratio[:, k], q, axis=(0, 2)) for k, q in enumerate(quantiles)])
+        return cls(tuple(quantiles), scale)
+
+    def apply(self, spread: Spread) -> Spread:
+        """``spread`` with its radii scaled (its steps must be this calibration's, or fewer)."""
+        steps = spread.radius.shape[2]
+        if steps > self.scale.shape[1]:
+            raise ValueError(f"the calibration covers {self.scale.shape[1]} steps, not {steps}")
+        return Spread(spread.mean, spread.radius * self.scale[None, :, :steps, None])
+
+    def to_dict(self) -> dict:
+        """Plain lists, as a checkpoint stores them (``torch.load(weights_only=True)`` reads them)."""
+        return {"quantiles": list(self.quantiles), "scale": self.scale.round(6).tolist()}
+
+    @classmethod
+    def from_dict(cls, record: dict) -> "Calibration":
+        scale = np.asarray(record["scale"], dtype=np.float64)
+        quantiles = tuple(float(q) for q in record["quantiles"])
+        if scale.ndim != 2 or scale.shape[0] != len(quantiles):
+            raise ValueError(f"a calibration needs one row of scales per quantile, got shape {scale.shape}")
+        return cls(quantiles, scale)
