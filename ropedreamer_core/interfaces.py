@@ -47,6 +47,10 @@ FORECAST = Topic("rope/forecast", "trajectory_msgs/msg/MultiDOFJointTrajectory",
 FORECAST_PLAN = Topic("rope/forecast/plan", "std_msgs/msg/Float64MultiArray", depth=10)
 """The plan each forecast answers, just before it: its rows as forecast (up to ``horizon``),
 labelled ``plan <id> from <sec>.<nanosec>`` (:func:`messages.codec.encode_plan_record`)."""
+FORECAST_SPREAD = Topic("rope/forecast/spread", "std_msgs/msg/Float64MultiArray", depth=10)
+"""Only with the predictor's ``spread_samples`` > 0: after each forecast, per step and point the
+radius [m] around it that holds 90% of the sampled ropes, layout ``[H, L]``, labelled ``spread of
+plan <id> from <sec>.<nanosec>`` (:func:`messages.codec.encode_spread`)."""
 FORECAST_MARKERS = Topic("rope/forecast/markers", "visualization_msgs/msg/MarkerArray", depth=10)
 """RViz line strips of each forecast (built only while someone subscribes)."""
 HELD_SEGMENT = Topic("rope/held_segment", "std_msgs/msg/Int32", depth=1, latched=True)
@@ -66,6 +70,7 @@ TOPICS: tuple[Topic, ...] = (
     EXECUTED_ACTION,
     FORECAST,
     FORECAST_PLAN,
+    FORECAST_SPREAD,
     FORECAST_MARKERS,
     HELD_SEGMENT,
     GOAL,

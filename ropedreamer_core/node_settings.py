@@ -94,6 +94,13 @@ class PredictorSettings:
         2, "inference threads (the fast kernel runs RopeDreamer-Res's two chains on 2)", low=1, high=256
     )
     frame_id: str = setting("world", "frame of the forecast markers")
+    spread_samples: int = setting(
+        0,
+        "after each forecast, draw this many from the model's prior and publish each step's per-point 90% radius "
+        "on rope/forecast/spread (calibrated when the checkpoint carries a calibration; 0: off)",
+        low=0,
+        high=4096,
+    )
 
 
 @dataclasses.dataclass(frozen=True)

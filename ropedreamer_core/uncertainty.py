@@ -65,11 +65,13 @@ class Calibration:
         return cls(tuple(quantiles), scale)
 
     def apply(self, spread: Spread) -> Spread:
-        """``spread`` with its radii scaled (its steps must be this calibration's, or fewer)."""
-        steps = spread.radius.shape[2]
-        if steps > self.scale.shape[1]:
-            raise ValueError(f"the calibration covers {self.scale.shape[1]} steps, not {steps}")
-        return Spread(spread.mean, spread.radius * self.scale[None, :, :steps, None])
+        """``spread`` with its radii scaled; steps beyond the calibration's take its last step's
+        factors. Its quantiles must be the calibration's."""
+        steps, fitted = spread.radius.shape[2], self.scale.shape[1]
+        if spread.radius.shape[1] != len(self.quantiles):
+            raise ValueError(f"the calibration is for {len(self.quantiles)} quantiles, not {spread.radius.shape[1]}")
+        scale = self.scale[:, np.minimum(np.arange(steps), fitted - 1)]
+        return Spread(spread.mean, spread.radius * scale[None, :, :, None])
 
     def to_dict(self) -> dict:
         """Plain lists, as a checkpoint stores them (``torch.load(weights_only=True)`` reads them)."""
@@ -82,3 +84,25 @@ class Calibration:
         if scale.ndim != 2 or scale.shape[0] != len(quantiles):
             raise ValueError(f"a calibration needs one row of scales per quantile, got shape {scale.shape}")
         return cls(quantiles, scale)
+
+
+def forecast_radius_m(
+    forecaster,
+    belief,
+    plan: np.ndarray,
+    n: int,
+    calibration: Calibration | None,
+    quantile: float = 0.9,
+    generator=None,
+) -> np.ndarray:
+    """Per step and point of the forecast of ``plan (H, 3)`` from ``belief``, the radius [m]
+    around the mean of ``n`` sampled forecasts that holds a share ``quantile`` of them (scaled by
+    ``calibration`` when given): ``(H, L)``. What the predictor publishes on ``rope/forecast/spread``."""
+    quantiles = calibration.quantiles if calibration is not None else QUANTILES
+    if quantile not in quantiles:
+        raise ValueError(f"quantile {quantile} is not one of {quantiles}")
+    samples = forecaster.forecast_samples(belief, np.asarray(plan)[None], n, generator).cpu().numpy()
+    spread = spread_of(samples, quantiles)
+    if calibration is not None:
+        spread = calibration.apply(spread)
+    return spread.radius[0, quantiles.index(quantile)]

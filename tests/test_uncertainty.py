@@ -13,7 +13,7 @@ from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import build_model, model_config
-from ropedreamer_core.uncertainty import Calibration, rms_spread_m, spread_of
+from ropedreamer_core.uncertainty import QUANTILES, Calibration, forecast_radius_m, rms_spread_m, spread_of
 
 
 def _forecaster(name: str) -> Forecaster:
@@ -133,3 +133,22 @@ def test_calibrate_fits_on_validation_and_evaluate_reports_coverage_before_and_a
     assert record["samples"] == 8 and len(record["coverage"]) == 9 and len(record["coverage_calibrated"][0]) == 50
     assert [p.name for p in out.glob("reliability_*.png")] == [f"reliability_{tmp_path.name}.png"]
     assert "calibrated |" in (out / "report.md").read_text()
+
+
+def test_the_published_radius_is_the_calibrated_90_percent_radius_and_steps_past_the_fit_take_the_last():
+    forecaster = _forecaster("rssm-res-tiny")
+    rope, actions = _window()
+    belief = forecaster.observe(rope, actions)
+    plan = np.tile([4.0, 0.03, 0.0], (6, 1))
+    radius = lambda calibration: forecast_radius_m(  # noqa: E731
+        forecaster, belief, plan, 8, calibration, generator=torch.Generator().manual_seed(3)
+    )
+    raw = radius(None)
+    assert raw.shape == (6, 10) and (np.delete(raw, 4, axis=1) > 0).all()
+    assert (raw[:, 4] == 0).all()  # the held point goes where the action puts it, in every sample
+    scale = np.ones((len(QUANTILES), 4))
+    scale[QUANTILES.index(0.9)] = [2.0, 3.0, 4.0, 5.0]  # fitted over 4 steps, the plan has 6
+    calibrated = radius(Calibration(QUANTILES, scale))
+    np.testing.assert_allclose(calibrated, raw * np.array([2.0, 3.0, 4.0, 5.0, 5.0, 5.0])[:, None], rtol=1e-6)
+    with pytest.raises(ValueError, match="not one of"):
+        forecast_radius_m(forecaster, belief, plan, 8, None, quantile=0.95)

@@ -221,6 +221,38 @@ def decode_plan_record(data: bytes) -> tuple[str, Stamp, np.ndarray]:
     return match.group(1), Stamp(int(match.group(2)), int(match.group(3))), values.reshape(-1, 3)
 
 
+_SPREAD_LABEL = re.compile(rf"spread of plan ({PLAN_ID}) from (\d+)\.(\d{{9}})")
+
+
+def encode_spread(radius: np.ndarray, plan_id: str, start: Stamp) -> bytes:
+    """Float64MultiArray CDR bytes of a forecast's spread: ``radius (H, L)`` [m] (per step and
+    rope point, the radius around the forecast that holds 90% of the sampled ropes), layout
+    ``[H, L]``, the first dimension labelled ``spread of plan <id> from <sec>.<nanosec>``."""
+    radius = np.asarray(radius, dtype=np.float64)
+    if radius.ndim != 2:
+        raise ValueError(f"a spread is (H, L) radii, got shape {radius.shape}")
+    w = CdrWriter()
+    w.uint32(2)
+    label = f"spread of plan {plan_id} from {start.sec}.{start.nanosec:09d}"
+    for name, size, stride in ((label, radius.shape[0], radius.size), ("point", radius.shape[1], radius.shape[1])):
+        w.string(name)
+        w.uint32(size)
+        w.uint32(stride)
+    w.uint32(0)  # data_offset
+    w.uint32(radius.size)
+    w.float64_block(radius.reshape(-1))
+    return w.bytes()
+
+
+def decode_spread(data: bytes) -> tuple[str, Stamp, np.ndarray]:
+    """Bytes of :func:`encode_spread` -> ``(plan id, start stamp, radius (H, L) [m])``."""
+    dims, values = decode_float64_multiarray(data)
+    match = _SPREAD_LABEL.fullmatch(dims[0][0]) if len(dims) == 2 else None
+    if match is None or values.size != dims[0][1] * dims[1][1]:
+        raise ValueError("not a forecast spread (label 'spread of plan <id> from <sec>.<nanosec>', layout [H, L])")
+    return match.group(1), Stamp(int(match.group(2)), int(match.group(3))), values.reshape(dims[0][1], dims[1][1])
+
+
 # ------------------------------------------------------------------ MultiDOFJointTrajectory
 def joint_names(n_points: int) -> list[str]:
     return [f"segment_{i}" for i in range(n_points)]

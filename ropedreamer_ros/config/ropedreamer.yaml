@@ -30,6 +30,7 @@ rope_predictor:
     inference: fast         # forecast path: fast (native kernel, fp16 weights, within 0.5 mm) or eager (fp32 PyTorch reference) (fast or eager)
     threads: 2              # inference threads (the fast kernel runs RopeDreamer-Res's two chains on 2)
     frame_id: world         # frame of the forecast markers
+    spread_samples: 0       # after each forecast, draw this many from the model's prior and publish each step's per-point 90% radius on rope/forecast/spread (calibrated when the checkpoint carries a calibration; 0: off)
 rope_recorder:
   ros__parameters:
     output_dir: ""       # bag directory to create; empty: rope_<date>_<time>

@@ -7,8 +7,10 @@ refused) and ``rope/action`` (plans). For each plan it publishes ``rope/forecast
 :func:`ropedreamer_core.plans.plan_id`, its rows as forecast and the state they start from), then
 ``rope/forecast`` (trajectory_msgs/MultiDOFJointTrajectory: one point per planned action up to
 ``horizon``, one transform per rope point, stamped with that state's stamp) and, while someone
-subscribes, RViz line strips on ``rope/forecast/markers`` (a DELETEALL first); all CDR bytes
-written straight from the arrays (``tools/bench_markers.py``).
+subscribes, RViz line strips on ``rope/forecast/markers`` (a DELETEALL first); with
+``spread_samples`` > 0, then ``rope/forecast/spread`` (the 90% radii of that many sampled
+forecasts, :func:`ropedreamer_core.uncertainty.forecast_radius_m`). All CDR bytes are written
+straight from the arrays (``tools/bench_markers.py``).
 
 Which plan is forecast from which state, and which plans are superseded or get no forecast, is
 decided by :class:`ropedreamer_core.runtime.forecast_scheduler.ForecastScheduler`; this node
@@ -39,13 +41,15 @@ from ropedreamer_core.messages.codec import (
     encode_forecast,
     encode_forecast_markers,
     encode_plan_record,
+    encode_spread,
 )
 from ropedreamer_core.node_settings import PredictorSettings
 from ropedreamer_core.perception import RopeInput
 from ropedreamer_core.runtime.forecast_scheduler import Decision, Filtering, Forecast, ForecastScheduler, Superseded
 from ropedreamer_core.settings import build, ros_params
+from ropedreamer_core.uncertainty import forecast_radius_m
 from ropedreamer_ros.parameters import declare
-from ropedreamer_ros.runner import load_node_checkpoint, run
+from ropedreamer_ros.runner import StartupError, load_node_checkpoint, run
 from ropedreamer_ros.topics import qos_of, subscribe_latched
 
 PARAMS = ros_params(PredictorSettings)
@@ -75,6 +79,17 @@ class PredictorNode(Node):
         self.forecast_pub = self.create_publisher(MultiDOFJointTrajectory, i.FORECAST.name, qos_of(i.FORECAST))
         self.plan_pub = self.create_publisher(Float64MultiArray, i.FORECAST_PLAN.name, qos_of(i.FORECAST_PLAN))
         self.marker_pub = self.create_publisher(MarkerArray, i.FORECAST_MARKERS.name, qos_of(i.FORECAST_MARKERS))
+        self.spread_samples, self.calibration = p["spread_samples"], checkpoint.calibration
+        if self.spread_samples:
+            if not f.samples:
+                raise StartupError(f"spread_samples: {path} holds {checkpoint.name}, which has no prior to sample")
+            if self.calibration is None:
+                self.get_logger().warning(
+                    f"{path} is not calibrated: its raw spread is overconfident (docs/uncertainty.md)"
+                )
+            self.spread_pub = self.create_publisher(
+                Float64MultiArray, i.FORECAST_SPREAD.name, qos_of(i.FORECAST_SPREAD)
+            )
         self.create_subscription(PoseArray, i.STATE.name, self.on_state, qos_of(i.STATE), raw=True)
         self.create_subscription(
             Float64MultiArray, i.EXECUTED_ACTION.name, self.on_executed, qos_of(i.EXECUTED_ACTION), raw=True
@@ -168,6 +183,9 @@ class PredictorNode(Node):
         stamp = job.window.stamp
         self.plan_pub.publish(encode_plan_record(job.rows, job.identity, stamp))
         self.forecast_pub.publish(encode_forecast(points, orientations, stamp, self.frame_id))
+        if self.spread_samples:
+            radius = forecast_radius_m(self.forecaster, belief, job.rows, self.spread_samples, self.calibration)
+            self.spread_pub.publish(encode_spread(radius, job.identity, stamp))
         latency_ms = 1e3 * (time.monotonic() - job.arrived)
         if self.marker_pub.get_subscription_count() > 0:
             self.marker_pub.publish(encode_forecast_markers(points, stamp, self.frame_id))

@@ -183,3 +183,27 @@ def ros_context():
     rclpy.init()
     yield rclpy
     rclpy.try_shutdown()
+
+
+@pytest.fixture
+def checkpoint(tmp_path) -> Path:
+    """An untrained tiny model for a 10-segment rope (forecasts are wrong but well formed)."""
+    import torch
+
+    from ropedreamer_core.models.checkpoint import save_checkpoint
+    from ropedreamer_core.models.io import ModelIO
+    from ropedreamer_core.models.normalization import Normalizer
+    from ropedreamer_core.models.registry import model_config
+    from ropedreamer_core.models.rssm import RSSM
+
+    torch.manual_seed(0)
+    model = RSSM(model_config("rssm-tiny", n_segments=10))
+    d = model.config.state_dim
+    state_mean = torch.zeros(d)
+    state_mean[3::4] = 1.0  # identity link rotations
+    normalizer = Normalizer(state_mean, torch.full((d,), 0.05), torch.full((2,), 0.05))
+    path = tmp_path / "tiny10.pt"
+    save_checkpoint(
+        path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0}
+    )
+    return path

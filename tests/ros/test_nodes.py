@@ -8,8 +8,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
-import torch
 
 from ropedreamer_core.bags.reader import pair_transitions, read_rope_bag
 from ropedreamer_core.messages.codec import (
@@ -19,11 +17,6 @@ from ropedreamer_core.messages.codec import (
     encode_action_plan,
     encode_pose_array,
 )
-from ropedreamer_core.models.checkpoint import save_checkpoint
-from ropedreamer_core.models.io import ModelIO
-from ropedreamer_core.models.normalization import Normalizer
-from ropedreamer_core.models.registry import model_config
-from ropedreamer_core.models.rssm import RSSM
 from ropedreamer_core.pairing import held_point_miss_m
 
 SEGMENTS = 10
@@ -40,22 +33,6 @@ def test_install_tree_has_the_executables_and_the_ament_index_entry(ros_install)
     assert (share / "ropedreamer_ros" / "package.xml").is_file()
     assert list((share / "ropedreamer_ros" / "launch").glob("*.launch.py"))
     assert (share / "ropedreamer_ros" / "config" / "ropedreamer.yaml").is_file()
-
-
-@pytest.fixture
-def checkpoint(tmp_path) -> Path:
-    """An untrained tiny model for a 10-segment rope (forecasts are wrong but well formed)."""
-    torch.manual_seed(0)
-    model = RSSM(model_config("rssm-tiny", n_segments=SEGMENTS))
-    d = model.config.state_dim
-    state_mean = torch.zeros(d)
-    state_mean[3::4] = 1.0  # identity link rotations
-    normalizer = Normalizer(state_mean, torch.full((d,), 0.05), torch.full((2,), 0.05))
-    path = tmp_path / "tiny10.pt"
-    save_checkpoint(
-        path, "rssm-tiny", model, ModelIO(model.config, normalizer), {"manifest_hash": "0" * 16}, {"epoch": 0}
-    )
-    return path
 
 
 class Probe:
