@@ -52,6 +52,26 @@ COMMANDS = (
 )
 """The subcommands' modules, in the order ``ropedreamer --help`` lists them."""
 
+WRITES_AND_DOCS: dict[str, tuple[str, str]] = {
+    "generate": ("a dataset directory: shard_NNNNN.npz files and manifest.json", "docs/simulation.md"),
+    "bench-generate": ("three scratch datasets, throughput.json and throughput.md", "docs/scale.md"),
+    "dataset-info": ("nothing but its printout (and --json when given)", "docs/simulation.md"),
+    "bench-sim": ("a table of wall time, steps and deviation on stdout (and --json)", "docs/simulation.md"),
+    "train": ("a run directory: best.pt, last.pt, metrics.csv, loss_curves.png", "docs/training.md"),
+    "params": ("a table of parameter counts on stdout", "docs/model.md"),
+    "bench-model": ("a speed table on stdout (and --json when given)", "docs/speed.md"),
+    "evaluate": ("a report directory: report.md, report.json and per-step figures", "docs/evaluation.md"),
+    "calibrate": ("a copy of the checkpoint with its calibration", "docs/uncertainty.md"),
+    "benchmark": ("a benchmark directory: one run per model, benchmark.md and figures", "docs/evaluation.md"),
+    "bag2data": ("a dataset directory in the generator's format", "docs/ros.md"),
+    "score-bag": ("score.json, a table and figures", "docs/ros.md"),
+    "pairing-eval": ("pairing.json and pairing.md: paired, mis-paired and dropped actions", "docs/ros.md"),
+    "plan-eval": ("a directory: plan_eval.md, plan_eval.json and figures", "docs/planning.md"),
+    "learning-curve": ("a directory: one run per size, curve.json, curve.md, learning_curve.png", "docs/training.md"),
+    "demo": ("a directory: a small dataset, a tiny model's run and its report", "../README.md"),
+}
+"""What each subcommand writes and the page that explains it (the end of its ``--help``)."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="ropedreamer", description="RopeDreamer: learned rope dynamics (core library CLI).")
@@ -59,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for command in COMMANDS:
         command.add_parser(sub)
+    for name, subparser in sub.choices.items():
+        writes, page = WRITES_AND_DOCS[name]
+        subparser.epilog = f"Writes {writes}. Details: {page.removeprefix('../')}."
     return parser
 
 

@@ -1,7 +1,7 @@
 """The node set's ROS interface, defined once: topic names, message types and QoS, the services.
 
 Names are relative (``rope/state``), so a node started in a namespace (``-r __ns:=/r1``) uses
-``/r1/rope/state``; in the default namespace they are the ``/rope/...`` topics of the README.
+``/r1/rope/state``; in the default namespace they are the ``/rope/...`` topics of docs/ros.md.
 This module has no ROS import: the nodes turn a :class:`Topic` into an rclpy QoS profile
 (``ropedreamer_ros.topics``), the bag writer into rosbag2's metadata record.
 """

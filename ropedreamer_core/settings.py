@@ -11,6 +11,7 @@ dataclasses themselves, whose settings are offered under their own names beside 
   values a command line gave;
 - :func:`ros_params`: the :class:`Param` records a node declares (``ropedreamer_ros.parameters``);
 - :func:`yaml_section`: a node's section of a ROS parameter file;
+- :func:`markdown_table`: a node's parameters as a Markdown table (``docs/ros.md``);
 - :func:`build`: the dataclass from a flat mapping of setting names to values (unknown names
   refused);
 - :func:`check_settings`: the ranges and choices, for a dataclass's ``__post_init__``.
@@ -282,6 +283,35 @@ def yaml_section(node: str, cls: type) -> str:
     ]
     width = max(len(row) for row, _ in rows) + 2
     return "".join([f"{node}:\n", "  ros__parameters:\n", *(f"{row.ljust(width)}# {note}\n" for row, note in rows)])
+
+
+def _markdown_value(value: bool | int | float | str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'`"{value}"`' if value else '`""`'
+    return f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
+
+
+def _accepted(p: Param) -> str:
+    if p.choices:
+        return " or ".join(f"`{choice}`" for choice in p.choices)
+    if isinstance(p.default, bool) or (p.low is None and p.high is None):
+        return ""
+    if p.low is not None and p.high is not None:
+        return f"{p.low:g} to {p.high:g}"
+    return f"≥ {p.low:g}" if p.low is not None else f"≤ {p.high:g}"
+
+
+def markdown_table(cls: type) -> str:
+    """The parameters of :func:`ros_params` as a Markdown table: name, default, accepted values
+    (inclusive range or choices), whether it may change while the node runs, description."""
+    rows = [
+        f"| `{p.name}` | {_markdown_value(p.default)} | {_accepted(p)} | {'yes' if p.runtime else ''} "
+        f"| {p.description.replace('|', '/')} |\n"
+        for p in ros_params(cls)
+    ]
+    return "| parameter | default | accepted | at runtime | description |\n|---|---|---|---|---|\n" + "".join(rows)
 
 
 # ------------------------------------------------------------------------------ dataclasses

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -12,6 +14,7 @@ from ropedreamer_core.cli import build_parser
 
 pytestmark = pytest.mark.slow  # simulation, training or several processes per test (make test-fast leaves them out)
 
+ROOT = Path(__file__).resolve().parents[1]
 SUBCOMMANDS = sorted(build_parser()._subparsers._group_actions[0].choices)
 
 
@@ -26,6 +29,9 @@ def test_every_subcommand_has_help(command):
     result = run_cli(command, "--help")
     assert result.returncode == 0
     assert f"usage: ropedreamer {command}" in result.stdout
+    page = re.search(r"Details:\s+(\S+)\.\s*$", result.stdout)
+    assert page and (ROOT / page.group(1)).is_file(), result.stdout[-200:]  # it names a page that exists
+    assert "Writes " in result.stdout.replace("\n", " ")
 
 
 @pytest.mark.parametrize(

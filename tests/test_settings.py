@@ -10,7 +10,13 @@ import yaml
 
 from ropedreamer_core.commands.common import Parser
 from ropedreamer_core.data.shards import GenerationSpec
-from ropedreamer_core.node_settings import NODE_SETTINGS, PlannerNodeSettings, SimSettings, ros_config_yaml
+from ropedreamer_core.node_settings import (
+    NODE_SETTINGS,
+    PlannerNodeSettings,
+    SimSettings,
+    ros_config_yaml,
+    with_parameter_docs,
+)
 from ropedreamer_core.planning.cem import PlannerConfig
 from ropedreamer_core.settings import (
     REQUIRED,
@@ -19,6 +25,7 @@ from ropedreamer_core.settings import (
     build,
     check_settings,
     given,
+    markdown_table,
     ros_params,
     setting,
     yaml_section,
@@ -27,6 +34,7 @@ from ropedreamer_core.sim.scene import RopeSceneConfig
 from ropedreamer_core.training.trainer import TrainConfig
 
 CONFIG = Path(__file__).resolve().parents[1] / "ropedreamer_ros" / "config" / "ropedreamer.yaml"
+ROS_DOCS = Path(__file__).resolve().parents[1] / "docs" / "ros.md"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,6 +153,32 @@ def test_the_shipped_parameter_file_is_the_one_the_settings_write():
     assert list(loaded) == list(NODE_SETTINGS)
     for node, settings in NODE_SETTINGS.items():
         assert loaded[node]["ros__parameters"] == {p.name: p.default for p in ros_params(settings)}
+
+
+def test_the_ros_docs_hold_the_parameter_tables_the_settings_write():
+    """Regenerate them with tools/write_ros_config.py after changing a setting."""
+    text = ROS_DOCS.read_text()
+    assert with_parameter_docs(text) == text
+    for settings in NODE_SETTINGS.values():
+        assert markdown_table(settings) in text
+
+
+def test_a_parameter_table_shows_defaults_ranges_choices_and_runtime():
+    @dataclasses.dataclass(frozen=True)
+    class Node:
+        rate: float = setting(2.0, "rate [Hz]", low=0.01, high=1000.0, runtime=True)
+        depth: int = setting(4, "depth", low=1)
+        mode: str = setting("fast", "path", choices=("fast", "eager"))
+        on: bool = setting(False, "a|b")
+
+    assert markdown_table(Node).splitlines()[2:] == [
+        "| `rate` | `2` | 0.01 to 1000 | yes | rate [Hz] |",
+        "| `depth` | `4` | ≥ 1 |  | depth |",
+        '| `mode` | `"fast"` | `fast` or `eager` |  | path |',
+        "| `on` | false |  |  | a/b |",
+    ]
+    with pytest.raises(ValueError, match="no parameter block"):
+        with_parameter_docs("# a page without the markers")
 
 
 def test_parser_flags_of_train_come_from_train_config():

@@ -7,7 +7,7 @@ temporary directory; each bug replaces one line there, runs its tests with ``PYT
 the copy (the ROS tests build the copy's colcon workspace) and restores the line. A bug whose
 tests all pass *survived*: the suite cannot see it. Bugs marked ``equivalent`` change no
 behaviour (the reason is given) and are expected to survive. Exit status 1 if any other bug
-survived. Not part of CI: it runs the named tests once per bug (about 5 minutes on 2 cores).
+survived. Not part of CI: it runs the named tests once per bug (docs/development.md).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Rope messages <-> numpy arrays, as CDR bytes (no ROS import; tested against rclpy).
 
-The ROS 2 topics of the project (see README "ROS 2 interfaces") carry
+The ROS 2 topics of the project (docs/ros.md) carry
 
 - ``geometry_msgs/msg/PoseArray``: a rope state, one pose per point (position [m], orientation);
 - ``std_msgs/msg/Float64MultiArray``: an action plan, rows ``[segment, dx_m, dy_m]``; an executed

@@ -1,7 +1,8 @@
 """Checkpoint files: one ``torch.save`` dict of plain data, loaded with ``weights_only=True``.
 
-Keys: ``format`` ("ropedreamer-checkpoint"), ``format_version``, ``kind`` (model family: "rssm",
-"ganet" or "inbilstm"), ``name`` (e.g. "rssm-s"), ``config`` (the model config dataclass as a dict), ``state_dict``,
+Keys: ``format`` ("ropedreamer-checkpoint"), ``format_version``, ``kind`` (model family, a key of
+:data:`~ropedreamer_core.models.registry.FAMILIES`: "rssm", "rssm-res", "ganet" or "inbilstm"),
+``name`` (e.g. "rssm-s"), ``config`` (the model config dataclass as a dict), ``state_dict``,
 ``normalizer`` (tensors of the :class:`Normalizer` of its :class:`ModelIO`; config + normaliser
 rebuild the ModelIO), ``data`` (manifest hash and path of the training
 data), ``training`` (epoch, metrics history, train config; ``optimizer`` state in ``last.pt``

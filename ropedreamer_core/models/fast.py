@@ -245,7 +245,8 @@ class RSSMFastPath:
 
     def _compiled_step(self, *args):
         """:meth:`_step` through ``torch.compile`` (inductor, frozen weights; one compilation per
-        batch size, ~6 s on 2 cores for RopeDreamer-Res S); :meth:`_step` itself when compiling fails."""
+        batch size, seconds: ``Forecaster.warm_up`` does it at start-up); :meth:`_step` itself when
+        compiling fails."""
         if not self.compile:  # it failed earlier in this rollout
             return self._step(*args)
         if self._compiled is None:
@@ -259,7 +260,7 @@ class RSSMFastPath:
 
     def _native(self, start, actions: torch.Tensor, steps: list[int] | None) -> torch.Tensor:
         # PyTorch on one thread throughout: an OpenMP pool thread spinning after a parallel product
-        # takes the core the kernel's second thread needs (measured: 7.2 vs 2.2 ms for rssm-s)
+        # takes the core the kernel's second thread needs (several times slower when it does)
         with _single_thread():
             return self._native_rollout(start, actions, steps)
 
@@ -319,6 +320,6 @@ def fast_path(model: torch.nn.Module) -> RSSMFastPath | OneStepFastPath:
     """The fast path of ``model`` (any registered family)."""
     if isinstance(model, RSSM):
         return RSSMFastPath(model)
-    # GA-Net: bf16 was slower than fp32 here (269 vs 264 ms per 50-step forecast) and off by
-    # more than the accuracy budget; IN-BiLSTM: 2.3x faster in bf16 (769 vs 1778 ms).
+    # GA-Net: bf16 was no faster than fp32 and off by more than the accuracy budget; IN-BiLSTM:
+    # much faster in bf16 (docs/speed.md, bench-model).
     return OneStepFastPath(model, bf16=isinstance(model, INBiLSTM))

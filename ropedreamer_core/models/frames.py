@@ -90,8 +90,8 @@ def reverse_chain(
     The end point is not recorded: it continues the last link (a free end carries no bending
     moment; within 0.15 mm of the simulator's end point on bent, held ropes). A uniform rope is
     the same rope read from either end, so a reversed window is another trajectory of the scene,
-    up to the solver's own error (the simulator builds its tree from the middle; README
-    "Training recipes")."""
+    up to the solver's own error (the simulator builds its tree from the middle;
+    docs/training.md, "Training recipes")."""
     n = points.shape[-2]
     end = 2 * points[..., -1:, :] - points[..., -2:-1, :]
     flipped = torch.cat([end, points[..., 1:, :].flip(-2)], dim=-2)

@@ -1,4 +1,4 @@
-"""The dataset's trajectory protocol (paper section V-A, held reading; see README "Protocol").
+"""The dataset's trajectory protocol (paper section V-A, held reading; docs/simulation.md).
 
 A trajectory: reset to a straight rope, grasp a random segment and lift it ``lift_height_m``
 (the settled rope is s0), then T random actions. Each action translates the *held* segment by

@@ -4,19 +4,19 @@ The paper's scene (section V-A): 70 capsules 10 mm long and 10 mm thick, ball jo
 bending stiffness 0.005 and damping 0.05, capsule friction 0.8, ground friction 1.0.
 
 Body tree: the middle capsule carries the free joint and the chain hangs off it in two branches
-(towards segment 0 and towards segment L-1); this is ~1.5x faster to simulate than rooting the
-tree at one end. Every capsule body has its frame at the capsule centre with the capsule along the
-body's local +x axis, which points from segment i towards segment i+1 in both branches.
+(towards segment 0 and towards segment L-1), which halves the tree's depth and with it the cost
+of a step against rooting the tree at one end. Every capsule body has its frame at the capsule
+centre with the capsule along the body's local +x axis, which points from segment i towards
+segment i+1 in both branches.
 
 Contacts: MuJoCo filters parent/child pairs (i, i+1); pairs (i, i+2) are excluded as well since
 at rest their end caps touch and produce false contacts that resist bending.
 
 Joints: ``ball`` (the paper's) joins the capsules by 3-dof ball joints: bend in two directions and
 twist. ``universal``, not the paper's scene, joins them by two hinges each (about the parent's z
-axis, then the new y axis): bend without twist. The body tree's depth in degrees of freedom sets
-what a step costs (the mass-matrix factorisations and the solver's products grow with it), and
-the universal rope has 2/3 of it: ``bench-sim --compare`` measures both, each against the ball
-rope's converged reference (a universal rope starts the reference from its pose).
+axis, then the new y axis): bend without twist, 2/3 of the degrees of freedom per branch.
+``bench-sim --compare`` measures both against the ball rope's converged reference
+(docs/simulation.md).
 
 Table contact: the lowest point of a capsule over a plane is always one of its two end-cap centres,
 so capsule/plane contact is exactly sphere/plane contact at the joint points. Two capsules share
@@ -25,11 +25,10 @@ point). The capsules therefore collide only with each other, and one massless sp
 radius at every joint point (L + 1 of them) collides only with the table: the same contact set
 with half the constraint rows.
 
-Stability: a 1.3 g capsule has a rotational inertia of ~2e-8 kg m^2, and with the grasp weld at
-dt = 5 ms the held chain whipped at up to 3 m/s after a plain lift (some trajectories fell through
-the table). ``joint_armature`` (1e-7 kg m^2 per joint dof) removes this. The joints are damping
-dominated (inertial time constant armature / damping = 2 us, bending relaxation b / k = 10 s), so
-the armature does not change where the rope settles; it only keeps the integrator stable.
+Stability: a 1.3 g capsule has a rotational inertia of ~2e-8 kg m^2, too little for the grasp weld
+at dt = 5 ms; ``joint_armature`` (1e-7 kg m^2 per joint dof) keeps the integrator stable. The
+joints are damping dominated (armature / damping = 2 us, bending relaxation b / k = 10 s), so
+the armature does not change where the rope settles (docs/simulation.md, the scene's choices).
 """
 
 from __future__ import annotations
@@ -67,8 +66,8 @@ class RopeSceneConfig:
     joint_armature: float = 1e-7
     joints: str = setting(
         "ball",
-        "ball: the paper's scene; universal: no twist, about 2x faster, not the paper's scene "
-        "(README: Speed and fidelity)",
+        "ball: the paper's scene; universal: no twist, cheaper per step, not the paper's scene "
+        "(docs/simulation.md: speed and fidelity)",
         choices=JOINTS,
     )
     capsule_friction: float = 0.8

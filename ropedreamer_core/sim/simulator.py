@@ -49,7 +49,7 @@ class MotionConfig:
     """How the gripper moves and when the rope counts as settled (metres, seconds).
 
     ``hold``: keep the grasped segment lifted between actions (the reading of the paper used for
-    the dataset, see README); when False every action ends by lowering the segment to the table
+    the dataset, docs/simulation.md); when False every action ends by lowering the segment to the table
     height it was picked from, releasing it and settling.
     """
 

@@ -50,9 +50,9 @@ BEST, LAST, METRICS, CURVES = "best.pt", "last.pt", "metrics.csv", "loss_curves.
 _STOPPING = ("epochs", "patience", "max_minutes")
 """Settings a resumed run may change (to train longer)."""
 CPU_BF16_ATTENTION = (SDPBackend.MATH,)
-"""Attention kernels of bf16 training steps on CPU (GA-Net): with PyTorch's own choice (its CPU
-flash attention) GA-Net S trained at 1.85 windows/s, with the math kernel at 4.23 (2.3x; fp32:
-no gain, 2.66 vs 2.50; ``tools/bench_train.py``)."""
+"""Attention kernels of bf16 training steps on CPU (GA-Net): the backward of PyTorch's own choice,
+its CPU flash attention, is slow at GA-Net's 70 tokens of 24-wide heads; the math kernel trains
+faster (measured by ``tools/bench_train.py``, figures in docs/training.md)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,8 +129,8 @@ class TrainConfig:
     """This run's objective settings (pred_horizon, loss_space, direction weight) apply."""
     precision: str = setting(
         "fp32",
-        "fp32, or bf16: the training forward pass under bfloat16 autocast (about 1.7x the windows per second on "
-        "AMX CPUs; weights, optimizer and validation stay fp32)",
+        "fp32, or bf16: the training forward pass under bfloat16 autocast (faster on CPUs with bf16 "
+        "matrix units, docs/training.md; weights, optimizer and validation stay fp32)",
         choices=("fp32", "bf16"),
     )
     max_minutes: float = setting(

@@ -9,12 +9,15 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
-from test_nodes import SEGMENTS, Probe, checkpoint, wait_until_recorded  # noqa: F401 - the fixture is used by name
+from test_nodes import SEGMENTS, Probe, wait_until_recorded
 
 from ropedreamer_core.messages.codec import Stamp, encode_pose_array
+from ropedreamer_core.node_settings import NODE_SETTINGS, RCLPY_PARAMETERS
+from ropedreamer_core.settings import ros_params
 
 
 def _latched():
@@ -37,7 +40,7 @@ def _feed_until_ready(probe, predictor) -> None:
         time.sleep(0.2)
 
 
-def _predictor_and_its_plan_records(start_node, checkpoint, ros_context):  # noqa: F811
+def _predictor_and_its_plan_records(start_node, checkpoint, ros_context):
     """A started predictor, the probe, and the list the forecasts' plan records arrive in (decoded)."""
     from std_msgs.msg import Float64MultiArray
 
@@ -95,13 +98,13 @@ def _exit_line(node) -> str:
         ("predictor", {"inference": "turbo"}, "inference must be one of fast, eager, got 'turbo'"),
     ],
 )
-def test_a_bad_parameter_stops_the_node_with_one_line(start_node, checkpoint, executable, params, message):  # noqa: F811
+def test_a_bad_parameter_stops_the_node_with_one_line(start_node, checkpoint, executable, params, message):
     extra = {"checkpoint": str(checkpoint)} if executable == "predictor" else {"segments": SEGMENTS}
     node = start_node(executable, **{**extra, **params})
     assert message in _exit_line(node)
 
 
-def test_parameters_are_described_changed_at_runtime_or_refused(start_node, checkpoint, ros_context):  # noqa: F811
+def test_parameters_are_described_changed_at_runtime_or_refused(start_node, checkpoint, ros_context):
     from rcl_interfaces.srv import DescribeParameters, SetParameters
     from rclpy.parameter import Parameter
     from visualization_msgs.msg import Marker, MarkerArray
@@ -158,7 +161,7 @@ def test_parameters_are_described_changed_at_runtime_or_refused(start_node, chec
     assert sim.stop() == 0 and predictor.stop() == 0
 
 
-def test_relative_names_follow_the_namespace(start_node, checkpoint, ros_context):  # noqa: F811
+def test_relative_names_follow_the_namespace(start_node, checkpoint, ros_context):
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -180,7 +183,7 @@ def test_relative_names_follow_the_namespace(start_node, checkpoint, ros_context
 
 def test_the_held_segment_is_latched_and_plans_on_other_segments_are_refused(
     start_node,
-    checkpoint,  # noqa: F811
+    checkpoint,
     ros_context,
 ):
     from std_msgs.msg import Int32
@@ -208,7 +211,7 @@ def test_the_held_segment_is_latched_and_plans_on_other_segments_are_refused(
     assert sim.stop() == 0 and predictor.stop() == 0
 
 
-def test_a_held_segment_from_a_plain_publisher_is_heard(start_node, checkpoint, ros_context):  # noqa: F811
+def test_a_held_segment_from_a_plain_publisher_is_heard(start_node, checkpoint, ros_context):
     """A robot's controller publishes ``rope/held_segment`` with a default-QoS (volatile) publisher:
     the predictor's transient-local subscription alone would never match it."""
     from std_msgs.msg import Int32
@@ -248,7 +251,7 @@ def test_regrasp_is_explicit_and_published(start_node, ros_context):
     assert sim.stop() == 0
 
 
-def test_reset_service_publishes_a_reset_step_the_predictor_sees(start_node, checkpoint, ros_context):  # noqa: F811
+def test_reset_service_publishes_a_reset_step_the_predictor_sees(start_node, checkpoint, ros_context):
     from std_srvs.srv import Trigger
 
     sim = start_node("sim", segments=SEGMENTS, grasp_segment=3, state_rate_hz=5.0)
@@ -275,7 +278,7 @@ def test_reset_service_publishes_a_reset_step_the_predictor_sees(start_node, che
     assert sim.stop() == 0 and predictor.stop() == 0
 
 
-def test_a_stale_state_gets_a_warning(start_node, checkpoint, ros_context):  # noqa: F811
+def test_a_stale_state_gets_a_warning(start_node, checkpoint, ros_context):
     predictor = start_node("predictor", checkpoint=str(checkpoint), stale_after_s=0.5)
     predictor.wait_ready()
     probe = Probe(ros_context)
@@ -307,6 +310,31 @@ def test_the_shipped_parameter_file_names_only_declared_parameters(start_node, r
     recorder.wait_ready()
     assert "unknown parameter" not in sim.log() + recorder.log()
     assert sim.stop() == 0 and recorder.stop() == 0
+
+
+def test_every_parameter_a_running_node_declares_is_in_the_ros_docs(start_node, checkpoint, ros_context):
+    """What ``ros2 param list`` shows on each node is named in docs/ros.md (its tables are
+    generated from the settings: tools/write_ros_config.py)."""
+    from rcl_interfaces.srv import ListParameters
+
+    docs = (Path(__file__).resolve().parents[2] / "docs" / "ros.md").read_text()
+    nodes = {
+        "rope_sim": start_node("sim", segments=SEGMENTS),
+        "rope_predictor": start_node("predictor", checkpoint=str(checkpoint)),
+        "rope_recorder": start_node("recorder"),
+        "rope_planner": start_node("planner", checkpoint=str(checkpoint), samples=16, horizon=2),
+    }
+    probe = Probe(ros_context)
+    for name, node in nodes.items():
+        node.wait_ready()
+        client = probe.node.create_client(ListParameters, f"/{name}/list_parameters")
+        assert client.wait_for_service(timeout_sec=15), name
+        future = client.call_async(ListParameters.Request())
+        probe.spin_until(future.done, what=f"{name}'s parameters")
+        declared = future.result().result.names
+        assert set(declared) == {p.name for p in ros_params(NODE_SETTINGS[name])} | set(RCLPY_PARAMETERS)
+        missing = [p for p in declared if f"`{p}`" not in docs]
+        assert not missing, f"{name} declares {missing}, which docs/ros.md does not name"
 
 
 def test_a_bag_killed_with_sigkill_opens_with_what_arrived_until_a_second_before(start_node, ros_context, tmp_path):
@@ -343,7 +371,7 @@ def test_a_bag_killed_with_sigkill_opens_with_what_arrived_until_a_second_before
 
 def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_own_steps(
     start_node,
-    checkpoint,  # noqa: F811
+    checkpoint,
     ros_context,
     tmp_path,
 ):
@@ -394,7 +422,7 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
 
 def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_counted(
     start_node,
-    checkpoint,  # noqa: F811
+    checkpoint,
     ros_context,
 ):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -435,7 +463,7 @@ def test_a_burst_of_plans_is_answered_newest_first_and_every_superseded_plan_is_
 
 def test_a_plan_whose_start_overtook_it_is_forecast_from_its_start_state(
     start_node,
-    checkpoint,  # noqa: F811
+    checkpoint,
     ros_context,
 ):
     """The sim's first executed row and the plan come on two topics; under load the executor may
@@ -468,7 +496,7 @@ def test_a_plan_whose_start_overtook_it_is_forecast_from_its_start_state(
 
 def test_windows_arriving_faster_than_the_model_are_skipped_and_a_plan_gets_the_newest(
     start_node,
-    checkpoint,  # noqa: F811
+    checkpoint,
     ros_context,
 ):
     """The callbacks only pair messages; the worker filters the newest window when it is free, so

@@ -6,11 +6,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from test_nodes import PLAN, SEGMENTS, Probe
 
 from ropedreamer_core.messages.codec import decode_plan_record, decode_spread
 from ropedreamer_core.models.checkpoint import with_calibration
 from ropedreamer_core.uncertainty import QUANTILES, Calibration
-from tests.ros.test_nodes import PLAN, SEGMENTS, Probe
 
 
 def test_the_predictor_publishes_each_forecasts_spread_when_asked(start_node, checkpoint, ros_context, tmp_path):
