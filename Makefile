@@ -39,7 +39,7 @@ demo-plan: $(ROS_STAMP)
 demo-offline: $(STAMP)
 	$(VENV)/bin/ropedreamer demo --out demo_offline
 
-LINTED := ropedreamer_core ropedreamer_ros tests tools
+LINTED := ropedreamer_core ropedreamer_ros tests tools examples
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check $(LINTED)

@@ -1,6 +1,10 @@
-"""Shared fixtures: one short simulated trajectory of the default 70-segment scene."""
+"""Shared fixtures: one short simulated trajectory of the default 70-segment scene, small datasets,
+the README's quick-start code blocks."""
 
 from __future__ import annotations
+
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -57,3 +61,18 @@ def _one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="session")
+def quick_start():
+    """``quick_start(title)``: the code block under the README's ``## Quick start: <title>``, as written."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+
+    def block(title: str) -> str:
+        section = re.search(rf"^## Quick start: {title}\n(.*?)(?=^## )", readme, re.S | re.M)
+        assert section, f"the README has no section 'Quick start: {title}'"
+        code = re.search(r"^```\w+\n(.*?)^```", section.group(1), re.S | re.M)
+        assert code, f"'Quick start: {title}' has no code block"
+        return code.group(1)
+
+    return block
