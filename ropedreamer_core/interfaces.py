@@ -53,6 +53,10 @@ radius [m] around it that holds 90% of the sampled ropes, layout ``[H, L]``, lab
 plan <id> from <sec>.<nanosec>`` (:func:`messages.codec.encode_spread`)."""
 FORECAST_MARKERS = Topic("rope/forecast/markers", "visualization_msgs/msg/MarkerArray", depth=10)
 """RViz line strips of each forecast (built only while someone subscribes)."""
+FORECAST_SPREAD_MARKERS = Topic("rope/forecast/spread/markers", "visualization_msgs/msg/MarkerArray", depth=10)
+"""RViz bands of each forecast's spread at every 10th step and the last (only with
+``spread_samples`` > 0, built only while someone subscribes;
+:func:`messages.codec.encode_spread_markers`)."""
 HELD_SEGMENT = Topic("rope/held_segment", "std_msgs/msg/Int32", depth=1, latched=True)
 """The segment the gripper holds, latched: published at start and whenever it changes."""
 GOAL = Topic("rope/goal", "geometry_msgs/msg/PoseArray", depth=1, latched=True)
@@ -72,6 +76,7 @@ TOPICS: tuple[Topic, ...] = (
     FORECAST_PLAN,
     FORECAST_SPREAD,
     FORECAST_MARKERS,
+    FORECAST_SPREAD_MARKERS,
     HELD_SEGMENT,
     GOAL,
     PLAN_STATUS,

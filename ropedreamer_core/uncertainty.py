@@ -106,3 +106,36 @@ def forecast_radius_m(
     if calibration is not None:
         spread = calibration.apply(spread)
     return spread.radius[0, quantiles.index(quantile)]
+
+
+BAND_EVERY = 10
+"""The spread's RViz bands are drawn at every 10th forecast step and the last."""
+
+
+def spread_bands(positions: np.ndarray, radius: np.ndarray) -> dict[int, np.ndarray]:
+    """The bands (:func:`spread_band`) of a forecast ``positions (H, L, 3)`` [m] with its
+    ``radius (H, L)`` [m] at every :data:`BAND_EVERY`-th step and the last: step (0-based) ->
+    triangles ``(6 (L - 1), 3)`` [m]. What the predictor publishes on ``rope/forecast/spread/markers``."""
+    positions, radius = np.asarray(positions, dtype=np.float64), np.asarray(radius, dtype=np.float64)
+    if positions.ndim != 3 or radius.shape != positions.shape[:2]:
+        raise ValueError(f"a spread needs positions (H, L, 3) and radii (H, L), got {positions.shape}, {radius.shape}")
+    horizon = len(positions)
+    steps = sorted({*range(BAND_EVERY - 1, horizon, BAND_EVERY), horizon - 1} - {-1})
+    return {k: spread_band(positions[k], radius[k]) for k in steps}
+
+
+def spread_band(points: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """The band ``radius (L,)`` [m] to either side of a rope ``points (L, 3)`` [m] in the table's
+    plane, as triangles for RViz: ``(6 (L - 1), 3)`` [m], two triangles per link. Each point's
+    side offsets are perpendicular (in XY) to the rope's direction there (central differences;
+    a point where the rope runs straight up takes its link's direction in XY, or +x)."""
+    points, radius = np.asarray(points, dtype=np.float64), np.asarray(radius, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or radius.shape != points.shape[:1] or len(points) < 2:
+        raise ValueError(f"a band needs points (L, 3) with L >= 2 and radii (L,), got {points.shape}, {radius.shape}")
+    tangent = np.gradient(points[:, :2], axis=0)
+    length = np.linalg.norm(tangent, axis=1, keepdims=True)
+    tangent = np.where(length > 1e-12, tangent / np.maximum(length, 1e-12), [1.0, 0.0])
+    side = np.column_stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(points))]) * radius[:, None]
+    left, right = points + side, points - side
+    triangles = np.stack([left[:-1], right[:-1], left[1:], right[:-1], right[1:], left[1:]], axis=1)
+    return triangles.reshape(-1, 3)

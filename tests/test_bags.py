@@ -22,6 +22,7 @@ from ropedreamer_core.messages.codec import (
     encode_forecast,
     encode_plan_record,
     encode_pose_array,
+    encode_spread,
 )
 from ropedreamer_core.sim import RopeSceneConfig, RopeSimulator
 from ropedreamer_core.sim.protocol import run_trajectory, sample_trajectory_plan
@@ -332,3 +333,30 @@ def test_bag2data_makes_a_trackers_ropes_the_models_through_the_perception_front
     assert error_mm.mean() < 3.5 and error_mm.max() < 5.0, error_mm  # measured 2.6 and 4.2 mm
     links = np.linalg.norm(np.diff(data.states[0], axis=1), axis=-1)
     assert np.allclose(links, 0.01, atol=1e-6)
+
+
+def test_score_bag_measures_how_often_the_truth_falls_inside_a_recorded_spread(trajectory, tmp_path, capsys):
+    states, actions = trajectory.states.astype(np.float64), trajectory.actions.astype(np.float64)
+    n_points = states.shape[1]
+    extra = []
+    for k in (10, 20):
+        t = 1000 * MS + k * 100 * MS
+        forecast = states[k + 1 : k + 6] + [0.002, 0.0, 0.0]  # every point 2 mm off the truth
+        radius = np.full((5, n_points), 0.003)
+        radius[:, : n_points // 4] = 0.001  # a quarter of the points too tight for a 2 mm error
+        if k == 20:
+            radius[2:] = 0.0  # from step 3 on nothing inside
+        extra.append(
+            (t - 3 * MS, "/rope/forecast/plan", encode_plan_record(actions[k : k + 5], f"p{k}", Stamp(100 + k, 0)))
+        )
+        extra.append((t - 2 * MS, "/rope/forecast", encode_forecast(forecast, stamp=Stamp(100 + k, 0))))
+        extra.append((t - MS, "/rope/forecast/spread", encode_spread(radius, f"p{k}", Stamp(100 + k, 0))))
+    write_recording(tmp_path / "bag", trajectory.states, trajectory.actions, extra=extra)
+    assert main(["score-bag", str(tmp_path / "bag"), "--out", str(tmp_path / "score")]) == 0
+    result = json.loads((tmp_path / "score" / "score.json").read_text())
+    assert result["scored"] == 2 and result["spread_scored"] == 2
+    inside = 1 - (n_points // 4) / n_points
+    np.testing.assert_allclose(
+        result["spread_coverage_90"], [inside, inside, inside / 2, inside / 2, inside / 2], atol=1e-4
+    )
+    assert "| inside the 90% spread |" in capsys.readouterr().out

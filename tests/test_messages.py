@@ -28,6 +28,7 @@ from ropedreamer_core.messages.codec import (
     encode_pose_array,
     joint_names,
     write_action_plan,
+    write_band_markers,
     write_forecast,
     write_forecast_markers,
     write_pose_array,
@@ -189,3 +190,25 @@ def test_plan_records_and_plan_steps_of_executed_actions_read_back():
     assert (executed.plan, executed.step, executed.source, executed.result) == ("p7", 2, Stamp(1, 2), Stamp(3, 4))
     _, bare = decode_executed_action(encode_executed_action(plan[0], Stamp(1, 2), Stamp(3, 4)))
     assert (bare.plan, bare.step, bare.source) == (None, None, Stamp(1, 2))  # the label of earlier bags
+
+
+def test_spread_band_markers_bytes_equal_rclpy():
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+
+    bands = {9: RNG.normal(size=(6 * 69, 3)), 49: RNG.normal(size=(6 * 69, 3))}
+    markers = []
+    for k in (-1, 9, 49):  # the DELETEALL, then one triangle list per band
+        m = Marker()
+        m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = 3, 4, "world"
+        m.ns, m.id, m.pose.orientation.w = "rope_forecast_spread", max(k, 0), 1.0
+        if k < 0:
+            m.type, m.action = Marker.LINE_STRIP, Marker.DELETEALL
+        else:
+            m.type, m.action = Marker.TRIANGLE_LIST, Marker.ADD
+            m.scale.x = m.scale.y = m.scale.z = 1.0
+            rgba = np.float32([1.0 - k / 49, 0.2, k / 49, 0.3]).tolist()
+            m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+            m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in bands[k]]
+        markers.append(m)
+    assert_same_message(write_band_markers(CdrWriter(), bands, 50, Stamp(3, 4)), MarkerArray(markers=markers))

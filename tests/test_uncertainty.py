@@ -13,7 +13,15 @@ from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import build_model, model_config
-from ropedreamer_core.uncertainty import QUANTILES, Calibration, forecast_radius_m, rms_spread_m, spread_of
+from ropedreamer_core.uncertainty import (
+    QUANTILES,
+    Calibration,
+    forecast_radius_m,
+    rms_spread_m,
+    spread_band,
+    spread_bands,
+    spread_of,
+)
 
 
 def _forecaster(name: str) -> Forecaster:
@@ -152,3 +160,18 @@ def test_the_published_radius_is_the_calibrated_90_percent_radius_and_steps_past
     np.testing.assert_allclose(calibrated, raw * np.array([2.0, 3.0, 4.0, 5.0, 5.0, 5.0])[:, None], rtol=1e-6)
     with pytest.raises(ValueError, match="not one of"):
         forecast_radius_m(forecaster, belief, plan, 8, None, quantile=0.95)
+
+
+def test_a_spread_band_lies_its_radius_to_either_side_of_the_rope_in_the_table_plane():
+    rope = np.column_stack([0.01 * np.arange(5), np.zeros(5), np.full(5, 0.05)])  # straight along x
+    radius = np.array([0.001, 0.002, 0.003, 0.004, 0.005])
+    triangles = spread_band(rope, radius).reshape(4, 6, 3)  # two triangles per link
+    left, right = triangles[:, 0], triangles[:, 1]  # each link's first corners: its start point's sides
+    np.testing.assert_allclose(left, rope[:4] + np.column_stack([np.zeros(4), radius[:4], np.zeros(4)]))
+    np.testing.assert_allclose(right, rope[:4] - np.column_stack([np.zeros(4), radius[:4], np.zeros(4)]))
+    turned = rope[:, [1, 0, 2]]  # the same rope along y: the band turns with it
+    np.testing.assert_allclose(np.abs(spread_band(turned, radius)[0] - turned[0]), [0.001, 0.0, 0.0], atol=1e-12)
+    bands = spread_bands(np.repeat(rope[None], 23, 0), np.repeat(radius[None], 23, 0))
+    assert sorted(bands) == [9, 19, 22]  # every 10th step and the last
+    with pytest.raises(ValueError, match="radii"):
+        spread_bands(np.repeat(rope[None], 3, 0), radius)

@@ -24,12 +24,20 @@ from ropedreamer_core.messages.codec import (
     decode_forecast,
     decode_plan_record,
     decode_pose_array,
+    decode_spread,
 )
 from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M, Dropped, Pairing, Start, Step
 from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
 
-STATE, EXECUTED, FORECAST, FORECAST_PLAN = (
-    t.resolved() for t in (interfaces.STATE, interfaces.EXECUTED_ACTION, interfaces.FORECAST, interfaces.FORECAST_PLAN)
+STATE, EXECUTED, FORECAST, FORECAST_PLAN, FORECAST_SPREAD = (
+    t.resolved()
+    for t in (
+        interfaces.STATE,
+        interfaces.EXECUTED_ACTION,
+        interfaces.FORECAST,
+        interfaces.FORECAST_PLAN,
+        interfaces.FORECAST_SPREAD,
+    )
 )
 NEEDED = (STATE, EXECUTED)
 
@@ -46,6 +54,9 @@ class RopeBag:
     forecasts: list[tuple[int, ForecastData]] = dataclasses.field(default_factory=list)
     forecast_plans: list[tuple[int, str, Stamp, np.ndarray]] = dataclasses.field(default_factory=list)
     """``(log_time_ns, plan id, start stamp, plan (H, 3))`` of each forecast, where recorded"""
+    forecast_spreads: list[tuple[int, str, Stamp, np.ndarray]] = dataclasses.field(default_factory=list)
+    """``(log_time_ns, plan id, start stamp, 90% radius (H, L) [m])`` of each forecast, where the
+    predictor published its spread"""
     warnings: list[str] = dataclasses.field(default_factory=list)
     topics: set[str] = dataclasses.field(default_factory=set)
 
@@ -69,7 +80,7 @@ def read_rope_bag(path: str | os.PathLike) -> RopeBag:
     bag = RopeBag(str(path))
     for file in mcap_files(path):
         _read_file(file, bag)
-    for name in ("states", "executed", "forecasts", "forecast_plans"):
+    for name in ("states", "executed", "forecasts", "forecast_plans", "forecast_spreads"):
         getattr(bag, name).sort(key=lambda item: item[0])
     return bag
 
@@ -107,6 +118,8 @@ def _add_message(bag: RopeBag, topic: str, time_ns: int, data: bytes) -> None:
             bag.forecasts.append((time_ns, decode_forecast(data)))
         elif topic == FORECAST_PLAN:
             bag.forecast_plans.append((time_ns, *decode_plan_record(data)))
+        elif topic == FORECAST_SPREAD:
+            bag.forecast_spreads.append((time_ns, *decode_spread(data)))
     except ValueError as error:
         bag.warnings.append(f"{topic} message at {time_ns} ns undecodable: {error}")
 

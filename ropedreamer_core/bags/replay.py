@@ -111,6 +111,9 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     start state say how many of that plan's rows ran (all, or fewer when a newer plan preempted
     it); a forecast whose plan did not run from its start state is not scored, and reported.
     Bags without plan records are scored against whatever followed the start state, and say so.
+    Where the predictor published a forecast's spread (``/rope/forecast/spread``, matched by plan
+    id and start state), ``spread_coverage_90`` is, per step, the share of true rope points
+    inside its 90% radius around the forecast: about 0.9 for a calibrated model.
     """
     from ropedreamer_core.plots import plot_rmse_per_step, plot_topology_per_step
 
@@ -123,6 +126,10 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     matches = np.full((len(bag.forecasts), horizon), np.nan)
     notes = list(bag.warnings)
     plans = plans_of_forecasts(bag)
+    spreads: dict[tuple[str, object], list[np.ndarray]] = {}
+    for _, identity, stamp, radius in bag.forecast_spreads:
+        spreads.setdefault((identity, stamp), []).append(radius)
+    covered = np.full((len(bag.forecasts), horizon), np.nan)
     counts = {"plan_did_not_run": 0, "preempted": 0, "unverified": 0}
     for k, (_, forecast) in enumerate(bag.forecasts):
         found = forecast_truth(pairs, forecast.stamp)
@@ -153,6 +160,10 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
         if steps == 0:
             continue
         errors[k, :steps] = rmse_mm(forecast.positions[:steps], truth[:steps])
+        radius = spreads.get((plans[k][0], forecast.stamp), [None]).pop(0) if plans[k] else None
+        if radius is not None and radius.shape == forecast.positions.shape[:2]:
+            distance = np.linalg.norm(forecast.positions[:steps] - truth[:steps], axis=-1)  # (steps, L)
+            covered[k, :steps] = (distance <= radius[:steps]).mean(axis=-1)
         matches[k, :steps] = topology_matches(forecast.positions[None, :steps], truth[None, :steps])[0]
     scored = ~np.isnan(errors[:, 0]) if horizon else np.zeros(0, dtype=bool)
     if not scored.any():
@@ -169,10 +180,13 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
         "rmse_mm_mean": _mean_per_step(errors[scored]).round(3).tolist(),
         "topology_accuracy": _mean_per_step(matches[scored]).round(4).tolist(),
         "scored_per_step": (~np.isnan(errors[scored])).sum(0).tolist(),
+        "spread_scored": int((~np.isnan(covered[scored, 0])).sum()) if horizon else 0,
         "dropped_transitions": pairs.dropped,
         "resets": pairs.resets,
         "notes": notes + pairs.report,
     }
+    if result["spread_scored"]:  # the share of true points inside the published 90% radius
+        result["spread_coverage_90"] = _mean_per_step(covered[scored]).round(4).tolist()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "score.json").write_text(json.dumps(result, indent=1) + "\n")

@@ -26,4 +26,8 @@ def run(args: argparse.Namespace) -> None:
     print(
         "| topology accuracy | " + " | ".join(f"{100 * result['topology_accuracy'][s - 1]:.0f}%" for s in steps) + " |"
     )
+    if "spread_coverage_90" in result:
+        coverage = result["spread_coverage_90"]
+        print("| inside the 90% spread | " + " | ".join(f"{100 * coverage[s - 1]:.0f}%" for s in steps) + " |")
+        print(f"({result['spread_scored']} forecasts with a recorded spread)")
     print(f"score.json and figures in {args.out}")

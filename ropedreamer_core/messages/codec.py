@@ -333,8 +333,8 @@ def decode_forecast(data: bytes) -> ForecastData:
     return ForecastData(stamp, frame_id, names, stacked[..., :3], stacked[..., 3:], np.array(times))
 
 
-# ------------------------------------------------------------------ MarkerArray (line strips)
-MARKER_LINE_STRIP, MARKER_ADD, MARKER_DELETEALL = 4, 0, 3
+# ------------------------------------------------------------------ MarkerArray (line strips, bands)
+MARKER_LINE_STRIP, MARKER_TRIANGLE_LIST, MARKER_ADD, MARKER_DELETEALL = 4, 11, 0, 3
 """visualization_msgs/Marker ``type`` and ``action`` values used here."""
 
 
@@ -348,15 +348,17 @@ def _write_marker(
     points: np.ndarray,
     color: tuple[float, float, float, float],
     width_m: float,
+    marker_type: int = MARKER_LINE_STRIP,
 ) -> None:
-    """One visualization_msgs/Marker (Jazzy layout): a LINE_STRIP through ``points (n, 3)``."""
+    """One visualization_msgs/Marker (Jazzy layout): a LINE_STRIP through ``points (n, 3)``,
+    ``width_m`` wide, or a TRIANGLE_LIST of them (three points a triangle, unit scale)."""
     _write_header(w, stamp, frame_id)
     w.string(ns)
     w.int32(marker_id)
-    w.int32(MARKER_LINE_STRIP)
+    w.int32(marker_type)
     w.int32(action)
     w.float64_block([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])  # pose: identity
-    w.float64_block([width_m, 0.0, 0.0])  # scale
+    w.float64_block([width_m, 0.0, 0.0] if marker_type == MARKER_LINE_STRIP else [1.0, 1.0, 1.0])  # scale
     w.float32_block(color)
     w.int32(0)  # lifetime: forever
     w.uint32(0)
@@ -403,6 +405,36 @@ def encode_forecast_markers(
 ) -> bytes:
     """MarkerArray CDR bytes of a forecast (see :func:`write_forecast_markers`)."""
     return write_forecast_markers(CdrWriter(), positions, stamp, frame_id, ns).bytes()
+
+
+def write_band_markers(
+    w: CdrWriter,
+    bands: dict[int, np.ndarray],
+    horizon: int,
+    stamp: Stamp = Stamp(),
+    frame_id: str = "world",
+    ns: str = "rope_forecast_spread",
+) -> CdrWriter:
+    """A forecast's spread bands for RViz, a visualization_msgs/MarkerArray into ``w``: a
+    DELETEALL, then per forecast step k of ``bands`` (id k) a translucent TRIANGLE_LIST of its
+    triangles ``(3n, 3)`` [m] (:func:`ropedreamer_core.uncertainty.spread_bands`), red fading to
+    blue over the ``horizon`` steps as the forecast's line strips do."""
+    w.uint32(len(bands) + 1)
+    _write_marker(w, stamp, frame_id, ns, 0, MARKER_DELETEALL, np.zeros((0, 3)), (0.0, 0.0, 0.0, 0.0), 0.0)
+    for k, triangles in sorted(bands.items()):
+        fade = k / max(1, horizon - 1)
+        triangles = np.asarray(triangles, dtype=np.float64)
+        _write_marker(
+            w, stamp, frame_id, ns, k, MARKER_ADD, triangles, (1.0 - fade, 0.2, fade, 0.3), 0.0, MARKER_TRIANGLE_LIST
+        )
+    return w
+
+
+def encode_band_markers(
+    bands: dict[int, np.ndarray], horizon: int, stamp: Stamp = Stamp(), frame_id: str = "world"
+) -> bytes:
+    """MarkerArray CDR bytes of a forecast's spread bands (see :func:`write_band_markers`)."""
+    return write_band_markers(CdrWriter(), bands, horizon, stamp, frame_id).bytes()
 
 
 def encode_plan_markers(

@@ -9,7 +9,8 @@ refused) and ``rope/action`` (plans). For each plan it publishes ``rope/forecast
 ``horizon``, one transform per rope point, stamped with that state's stamp) and, while someone
 subscribes, RViz line strips on ``rope/forecast/markers`` (a DELETEALL first); with
 ``spread_samples`` > 0, then ``rope/forecast/spread`` (the 90% radii of that many sampled
-forecasts, :func:`ropedreamer_core.uncertainty.forecast_radius_m`). All CDR bytes are written
+forecasts, :func:`ropedreamer_core.uncertainty.forecast_radius_m`) and, while someone subscribes,
+their RViz bands on ``rope/forecast/spread/markers``. All CDR bytes are written
 straight from the arrays (``tools/bench_markers.py``).
 
 Which plan is forecast from which state, and which plans are superseded or get no forecast, is
@@ -38,6 +39,7 @@ from ropedreamer_core.messages.codec import (
     decode_executed_action,
     decode_float64_multiarray,
     decode_pose_array,
+    encode_band_markers,
     encode_forecast,
     encode_forecast_markers,
     encode_plan_record,
@@ -47,7 +49,7 @@ from ropedreamer_core.node_settings import PredictorSettings
 from ropedreamer_core.perception import RopeInput
 from ropedreamer_core.runtime.forecast_scheduler import Decision, Filtering, Forecast, ForecastScheduler, Superseded
 from ropedreamer_core.settings import build, ros_params
-from ropedreamer_core.uncertainty import forecast_radius_m
+from ropedreamer_core.uncertainty import forecast_radius_m, spread_bands
 from ropedreamer_ros.parameters import declare
 from ropedreamer_ros.runner import StartupError, load_node_checkpoint, run
 from ropedreamer_ros.topics import qos_of, subscribe_latched
@@ -89,6 +91,9 @@ class PredictorNode(Node):
                 )
             self.spread_pub = self.create_publisher(
                 Float64MultiArray, i.FORECAST_SPREAD.name, qos_of(i.FORECAST_SPREAD)
+            )
+            self.spread_marker_pub = self.create_publisher(
+                MarkerArray, i.FORECAST_SPREAD_MARKERS.name, qos_of(i.FORECAST_SPREAD_MARKERS)
             )
         self.create_subscription(PoseArray, i.STATE.name, self.on_state, qos_of(i.STATE), raw=True)
         self.create_subscription(
@@ -183,12 +188,15 @@ class PredictorNode(Node):
         stamp = job.window.stamp
         self.plan_pub.publish(encode_plan_record(job.rows, job.identity, stamp))
         self.forecast_pub.publish(encode_forecast(points, orientations, stamp, self.frame_id))
-        if self.spread_samples:
-            radius = forecast_radius_m(self.forecaster, belief, job.rows, self.spread_samples, self.calibration)
-            self.spread_pub.publish(encode_spread(radius, job.identity, stamp))
         latency_ms = 1e3 * (time.monotonic() - job.arrived)
         if self.marker_pub.get_subscription_count() > 0:
             self.marker_pub.publish(encode_forecast_markers(points, stamp, self.frame_id))
+        if self.spread_samples:
+            radius = forecast_radius_m(self.forecaster, belief, job.rows, self.spread_samples, self.calibration)
+            self.spread_pub.publish(encode_spread(radius, job.identity, stamp))
+            if self.spread_marker_pub.get_subscription_count() > 0:
+                bands = spread_bands(points, radius)
+                self.spread_marker_pub.publish(encode_band_markers(bands, len(points), stamp, self.frame_id))
         self.get_logger().debug(
             f"forecast of plan {job.identity} ({len(job.rows)} steps) published {latency_ms:.1f} ms "
             "after the plan arrived"
