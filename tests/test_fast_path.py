@@ -117,12 +117,16 @@ def test_without_a_compiler_the_fast_path_falls_back_to_pytorch(
     assert rmse_per_step(quick.predict(points, actions, plans), reference).max() < 1e-5  # fp32 folding only
 
 
+VECTOR_FLAGS = {"avx512f"}, {"avx2", "f16c", "fma"}
+"""CPU features of the kernel's vector paths (AVX-512; AVX2 with F16C and FMA)."""
+
+
 @pytest.mark.skipif(
-    platform.machine() != "x86_64" or "avx512f" not in native.cpu_flags().split(),
-    reason="compares the AVX-512 build with the portable one: needs an x86-64 CPU with AVX-512",
+    platform.machine() != "x86_64" or not any(f <= set(native.cpu_flags().split()) for f in VECTOR_FLAGS),
+    reason="compares the vector build with the portable one: needs an x86-64 CPU with AVX-512 or AVX2",
 )
-def test_the_portable_c_path_matches_the_avx512_one(fresh_kernel_cache, monkeypatch, shipped, short_trajectory):
-    """The kernel without AVX-512 (``-march=x86-64``, as on older or non-Intel robots' CPUs)."""
+def test_the_portable_c_path_matches_the_vector_one(fresh_kernel_cache, monkeypatch, shipped, short_trajectory):
+    """The kernel without vector units (``-march=x86-64``, a baseline x86-64 or a build for any)."""
     points, actions, plans = warm_up_and_plans(short_trajectory, 1, 20)
     avx = shipped.forecaster("fast").predict(points, actions, plans)
     native.load.cache_clear()

@@ -15,6 +15,9 @@
  * apart). Both chains compute exactly what the
  * PyTorch modules compute (rssm.py, residual_rssm.py), up to rounding.
  *
+ * Matrix-vector products: AVX-512 (16 halves at a time), AVX2 with F16C and FMA (8 at a time), or
+ * portable C, chosen at compile time by the CPU's flags (-march=native).
+ *
  * Layout: every matrix is row-major (n_out, ld) with ld = n_in rounded up to 16 and zero columns
  * beyond n_in; every vector a matrix reads has ld entries, zero beyond n_in.
  */
@@ -25,8 +28,9 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#if defined(__AVX512F__)
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__F16C__) && defined(__FMA__))
 #include <immintrin.h>
+#define VECTOR_KERNEL 1
 #endif
 
 #define PAD16(n) (((n) + 15) & ~15)
@@ -39,7 +43,30 @@ typedef struct {
     int n_out, n_in;
 } Linear;
 
-#if !defined(__AVX512F__)
+/* The vector path's types and operations: 16 lanes with AVX-512, 8 with AVX2 + F16C + FMA. */
+#if defined(__AVX512F__)
+typedef __m512 vec_t;
+#define LANES 16
+#define VEC_ZERO() _mm512_setzero_ps()
+#define VEC_HALVES(p) _mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(p)))
+#define VEC_FLOATS(p) _mm512_loadu_ps(p)
+#define VEC_FMA(a, b, acc) _mm512_fmadd_ps(a, b, acc)
+#define VEC_SUM(v) _mm512_reduce_add_ps(v)
+#elif defined(VECTOR_KERNEL)
+typedef __m256 vec_t;
+#define LANES 8
+#define VEC_ZERO() _mm256_setzero_ps()
+#define VEC_HALVES(p) _mm256_cvtph_ps(_mm_loadu_si128((const __m128i *)(p)))
+#define VEC_FLOATS(p) _mm256_loadu_ps(p)
+#define VEC_FMA(a, b, acc) _mm256_fmadd_ps(a, b, acc)
+#define VEC_SUM(v) sum_lanes(v)
+static inline float sum_lanes(__m256 v) {
+    __m128 sum = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    sum = _mm_add_ps(sum, _mm_movehl_ps(sum, sum));
+    sum = _mm_add_ss(sum, _mm_movehdup_ps(sum));
+    return _mm_cvtss_f32(sum);
+}
+#else
 static float half_to_float(half_t h) {
     uint32_t sign = (uint32_t)(h & 0x8000) << 16, exponent = (h >> 10) & 0x1f, mantissa = h & 0x3ff, bits;
     if (exponent == 0x1f) {
@@ -63,20 +90,18 @@ static float half_to_float(half_t h) {
 static void gemv_rows(const Linear *layer, const float *x, float *y, int accumulate, int row0, int row1) {
     const int ld = PAD16(layer->n_in);
     int o = row0;
-#if defined(__AVX512F__)
+#if defined(VECTOR_KERNEL)
     for (; o + 4 <= row1; o += 4) {
         const half_t *row = layer->w + (size_t)o * ld;
-        __m512 acc0 = _mm512_setzero_ps(), acc1 = _mm512_setzero_ps();
-        __m512 acc2 = _mm512_setzero_ps(), acc3 = _mm512_setzero_ps();
-        for (int i = 0; i < ld; i += 16) {
-            const __m512 xv = _mm512_loadu_ps(x + i);
-            acc0 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + i))), xv, acc0);
-            acc1 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + ld + i))), xv, acc1);
-            acc2 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + 2 * ld + i))), xv, acc2);
-            acc3 = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + 3 * ld + i))), xv, acc3);
+        vec_t acc0 = VEC_ZERO(), acc1 = VEC_ZERO(), acc2 = VEC_ZERO(), acc3 = VEC_ZERO();
+        for (int i = 0; i < ld; i += LANES) {
+            const vec_t xv = VEC_FLOATS(x + i);
+            acc0 = VEC_FMA(VEC_HALVES(row + i), xv, acc0);
+            acc1 = VEC_FMA(VEC_HALVES(row + ld + i), xv, acc1);
+            acc2 = VEC_FMA(VEC_HALVES(row + 2 * ld + i), xv, acc2);
+            acc3 = VEC_FMA(VEC_HALVES(row + 3 * ld + i), xv, acc3);
         }
-        float sums[4] = {_mm512_reduce_add_ps(acc0), _mm512_reduce_add_ps(acc1), _mm512_reduce_add_ps(acc2),
-                         _mm512_reduce_add_ps(acc3)};
+        float sums[4] = {VEC_SUM(acc0), VEC_SUM(acc1), VEC_SUM(acc2), VEC_SUM(acc3)};
         for (int k = 0; k < 4; k++) {
             float sum = sums[k] + (layer->b ? layer->b[o + k] : 0.0f);
             y[o + k] = accumulate ? y[o + k] + sum : sum;
@@ -84,11 +109,9 @@ static void gemv_rows(const Linear *layer, const float *x, float *y, int accumul
     }
     for (; o < row1; o++) {
         const half_t *row = layer->w + (size_t)o * ld;
-        __m512 acc = _mm512_setzero_ps();
-        for (int i = 0; i < ld; i += 16)
-            acc = _mm512_fmadd_ps(_mm512_cvtph_ps(_mm256_loadu_si256((const __m256i *)(row + i))),
-                                  _mm512_loadu_ps(x + i), acc);
-        float sum = _mm512_reduce_add_ps(acc) + (layer->b ? layer->b[o] : 0.0f);
+        vec_t acc = VEC_ZERO();
+        for (int i = 0; i < ld; i += LANES) acc = VEC_FMA(VEC_HALVES(row + i), VEC_FLOATS(x + i), acc);
+        float sum = VEC_SUM(acc) + (layer->b ? layer->b[o] : 0.0f);
         y[o] = accumulate ? y[o] + sum : sum;
     }
 #else
