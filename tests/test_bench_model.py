@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from ropedreamer_core.models.bench import measure_cost, with_floors
+from ropedreamer_core.models.bench import markdown_rows, measure_cost, with_floors
 from ropedreamer_core.models.one_step import History
 from ropedreamer_core.models.registry import build_model, model_config
 
@@ -42,3 +42,20 @@ def test_floors_add_memory_and_compute_time():
     floors = with_floors(result, limits)
     assert abs(floors["forecast50_floor_ms_eager"] - 50 * (5.0 / 50 + 10.0 / 100)) < 1e-9  # 10 ms
     assert abs(floors["forecast50_floor_ms_fast"] - 50 * (2.5 / 50 + 10.0 / 100)) < 1e-9  # fp32 path: fp32 peak
+
+
+def test_the_report_gives_sampled_forecasts_as_a_multiple_of_one_fast_forecast():
+    row = {
+        "model": "m",
+        "fast_path": "p",
+        "step_mflops": 1.0,
+        "step_vector_mb": 1.0,
+        "fast_step_mflops": 1.0,
+        "fast_step_vector_mb": 1.0,
+        "forecast50_ms_eager": 20.0,
+        "forecast50_ms_fast": 10.0,
+        "forecast50_floor_ms_fast": 5.0,
+    }
+    sampled, plain = markdown_rows([{**row, "samples_ms": 25.0}, row])[2:]
+    assert sampled.endswith("| 25 | 2.5x |") and plain.endswith("| - | - |")
+    assert len(sampled.split("|")) == len(markdown_rows([row])[0].split("|"))  # one cell per column

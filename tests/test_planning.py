@@ -3,6 +3,7 @@ episodes of plan-eval (oracle, greedy, planning with the no-change model)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -79,6 +80,31 @@ def test_cem_warm_starts_from_the_previous_plan_and_keeps_to_its_time_budget():
     assert not planner._initial_mean(4).any()  # a new goal starts afresh
 
 
+class NoisyWhenPushedUp(RigidRope):
+    """A rigid rope whose prior samples scatter by as much as the plan has moved it in +y so far."""
+
+    samples = True
+
+    def forecast_samples(self, belief, plans, n, generator=None):
+        mean = self.forecast(belief, plans)  # (N, H, L, 3)
+        up = plans[..., 2].clamp_min(0).cumsum(1)  # (N, H) [m]
+        noise = torch.randn(len(mean), n, mean.shape[1], 1, 3, generator=generator)
+        return mean[:, None] + noise * up[:, None, :, None, None]
+
+
+@pytest.mark.parametrize(("weight", "reaches"), [(0.0, True), (0.1, True), (10.0, False)])
+def test_a_risk_averse_plan_pays_for_spread_and_stays_when_every_way_is_unsure(weight, reaches):
+    goal = STRAIGHT + [0.0, 0.1, 0.0]  # two moves in +y, the noisy direction
+    config = PlannerConfig(samples=128, horizon=2, iterations=6, time_budget_s=10.0, spread_weight=weight)
+    plan = CEMPlanner(NoisyWhenPushedUp(), config).plan(*window(STRAIGHT), goal, held=3)
+    assert plan.stop != reaches
+    if reaches:  # straight up, the spread's price on top of a zero distance
+        assert abs(math.atan2(plan.actions[0, 2], plan.actions[0, 1]) - math.pi / 2) < 0.15
+        assert (plan.cost > 0.005) == (weight > 0) and plan.cost < 0.03
+    # a model without a prior plans as if the weight were 0
+    assert CEMPlanner(RigidRope(), config).plan(*window(STRAIGHT), goal, held=3).cost < 0.005
+
+
 class BrokenModel(RigidRope):
     """A model whose forecasts are all NaN."""
 
@@ -118,3 +144,22 @@ def test_greedy_and_the_no_change_model_in_the_closed_loop(sim, tmp_path):
     assert rows["greedy"]["final_rmse_mm_mean"] < start  # moving the held point towards its goal helps
     assert (tmp_path / "plan_eval.md").read_text().count("| 3 |") == 3  # start row + two controllers
     assert (tmp_path / "plan_eval.png").stat().st_size > 10_000
+
+
+def test_plan_eval_plans_with_each_risk_weight_beside_the_plain_cost(tmp_path):
+    from ropedreamer_core.cli import main
+    from ropedreamer_core.models.checkpoint import save_checkpoint
+    from ropedreamer_core.models.io import ModelIO
+    from ropedreamer_core.models.normalization import Normalizer
+    from ropedreamer_core.models.registry import build_model, model_config
+
+    torch.manual_seed(0)
+    model = build_model(model_config("rssm-res-tiny"))  # untrained, the paper's 70 segments
+    io = ModelIO(model.config, Normalizer.isotropic(model.config.state_dim, 0.05))
+    save_checkpoint(tmp_path / "tiny.pt", "rssm-res-tiny", model, io, {"manifest_hash": "0" * 16}, {"epoch": 0})
+    args = ["plan-eval", "--checkpoints", str(tmp_path / "tiny.pt"), "--ks", "2", "--episodes", "1"]
+    args += ["--samples", "16", "--horizon", "2", "--spread-weights", "3", "--out", str(tmp_path / "eval")]
+    assert main(args) == 0
+    rows = json.loads((tmp_path / "eval" / "plan_eval.json").read_text())["rows"]["2"]
+    assert {"MPC, rssm-res-tiny", "MPC, rssm-res-tiny, spread weight 3"} <= set(rows)
+    assert rows["MPC, rssm-res-tiny, spread weight 3"]["episodes"] == 1

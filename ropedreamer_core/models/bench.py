@@ -9,6 +9,8 @@ caches hold, on one thread and on all). Per model:
   count), a product of many rows is bound by compute (its FLOPs count); per step;
 - a 50-step batch-1 forecast and, for the RSSMs, 1,024 plans x 10 steps decoded to rope points,
   eager fp32 and the fast path side by side in one run, with their ratio;
+- for models with a prior (the stochastic RSSMs), :data:`SAMPLES` sampled forecasts of the same
+  50-step plan (``Forecaster.forecast_samples``, eager), as a multiple of one fast-path forecast;
 - each figure's floor: weight bytes / bandwidth + FLOPs / matmul peak, at the precision the path
   computes in (the native kernel: its fp16 weights; bf16 products: the bf16 peak);
   "of floor" is floor / measured (100% would be at the limit).
@@ -35,6 +37,8 @@ from ropedreamer_core.models.rssm import RSSM
 
 FORECAST_STEPS = 50
 BATCH, BATCH_STEPS = 1024, 10
+SAMPLES = 32
+"""Sampled forecasts timed per model with a prior (docs/uncertainty.md)."""
 
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
@@ -167,6 +171,10 @@ def benchmark_model(name: str, checkpoint: str | None = None, repeats: int = 20)
         result["fast_step_mflops"] = fast_cost.matrix_flops / FORECAST_STEPS / 1e6
     result["forecast50_ms_eager"] = 1e3 * median_seconds(lambda: eager.forecast(belief, plan), repeats)
     result["forecast50_ms_fast"] = 1e3 * median_seconds(lambda: fast.forecast(fast_belief, plan), repeats)
+    if eager.samples:
+        generator = torch.Generator().manual_seed(0)
+        sampled = lambda: eager.forecast_samples(belief, plan, SAMPLES, generator)  # noqa: E731
+        result["samples_ms"] = 1e3 * median_seconds(sampled, max(3, repeats // 4))
     if isinstance(model, RSSM):
         points, still, plans = _inputs(c.n_segments, c.link_length_m, BATCH, BATCH_STEPS)
         fast.warm_up(BATCH)
@@ -204,8 +212,8 @@ def markdown_rows(results: list[dict]) -> list[str]:
     lines = [
         "| model | fast path | per step: MFLOP, vector MB (eager; fast) | 50-step forecast ms: eager | fast "
         "| fast / eager | floor (fast) | of floor | 1024x10 to points ms: eager | fast | fast / eager "
-        "| floor (fast) | of floor |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| floor (fast) | of floor | {SAMPLES} sampled 50-step forecasts ms | / one fast forecast |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         cells = [
@@ -229,5 +237,9 @@ def markdown_rows(results: list[dict]) -> list[str]:
             ]
         else:
             cells += ["-"] * 5
+        if "samples_ms" in r:
+            cells += [f"{r['samples_ms']:.0f}", f"{r['samples_ms'] / r['forecast50_ms_fast']:.1f}x"]
+        else:
+            cells += ["-"] * 2
         lines.append("| " + " | ".join(cells) + " |")
     return lines

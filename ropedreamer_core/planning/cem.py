@@ -9,6 +9,14 @@ The next call starts from the previous best sequence shifted by one step (warm s
 
 A plan that the model does not expect to bring the rope closer to the goal than it is now is
 returned with ``stop=True``: the controller then stops instead of wandering.
+
+Risk (``spread_weight`` λ ≠ 0, models with a prior to sample): each round, the ``2 × elites``
+best-scoring candidates are forecast ``spread_samples`` more times from the model's prior and
+re-ranked by score + λ · spread (the plan and the elites come from them), the spread being the
+RMS distance [m] of those samples from their mean at the candidate's scored step
+(:func:`~ropedreamer_core.uncertainty.rms_spread_m`): λ > 0 prefers plans the model is sure of
+(and stops when no sure plan beats staying), λ < 0 explores. The samples run through the eager
+path, so a round costs more and fewer rounds fit the time budget (docs/planning.md).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ import torch
 
 from ropedreamer_core.planning.cost import ShapeCost
 from ropedreamer_core.settings import setting
+from ropedreamer_core.uncertainty import rms_spread_m
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +50,10 @@ class PlannerConfig:
     initial_std_rad: float = math.pi / 2
     min_std_rad: float = 0.05
     seed: int = setting(0, "sampling seed", low=0)
+    spread_weight: float = setting(
+        0.0, "risk: cost per metre of forecast spread (> 0 averse, < 0 exploring, 0 off)", low=-100.0, high=100.0
+    )
+    spread_samples: int = setting(4, "prior samples per re-ranked candidate (spread_weight not 0)", low=2, high=256)
 
     def __post_init__(self) -> None:
         for name in ("samples", "horizon", "iterations"):
@@ -90,6 +103,7 @@ class CEMPlanner:
         self.cost = cost or ShapeCost()
         self.generator = torch.Generator().manual_seed(self.config.seed)
         self._previous: torch.Tensor | None = None  # best headings of the last plan, (H,)
+        self.risk = bool(self.config.spread_weight) and bool(getattr(forecaster, "samples", False))
         warm_up = getattr(forecaster, "warm_up", None)
         if warm_up is not None:
             warm_up(self.config.samples)  # compile the batched fast path now, not at the first plan
@@ -109,6 +123,19 @@ class CEMPlanner:
             return torch.zeros(horizon)
         shifted = torch.cat([self._previous[1:], self._previous[-1:]])  # one action was executed
         return torch.cat([shifted, shifted[-1:].expand(max(0, horizon - len(shifted)))])[:horizon]
+
+    def _with_spread(self, scores: torch.Tensor, steps: torch.Tensor, belief, plans: torch.Tensor) -> torch.Tensor:
+        """``scores (N,)`` of the best ``2 × elites`` candidates plus λ · their spread (module
+        docstring); the other candidates, whose spread is unknown, score +inf (they can be
+        neither the plan nor an elite)."""
+        c = self.config
+        top = torch.topk(scores, min(len(scores), 2 * c.elites), largest=False).indices
+        many = belief.expand(len(top))
+        samples = self.forecaster.forecast_samples(many, plans[top], c.spread_samples, self.generator)
+        spread = rms_spread_m(samples.numpy())[np.arange(len(top)), steps[top].numpy()]  # (len(top),) [m]
+        ranked = torch.full_like(scores, math.inf)
+        ranked[top] = scores[top] + c.spread_weight * torch.as_tensor(spread, dtype=scores.dtype)
+        return ranked
 
     @torch.no_grad()
     def plan(
@@ -141,6 +168,8 @@ class CEMPlanner:
             plans = self._actions(headings, held)
             predicted = self.forecaster.forecast(many, plans)
             scores, steps = self.cost(predicted, goal_t)
+            if self.risk:
+                scores = self._with_spread(scores, steps, belief, plans)
             rounds += 1
             k = int(torch.argmin(scores))
             if float(scores[k]) < best[0]:

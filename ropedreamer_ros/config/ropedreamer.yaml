@@ -43,6 +43,8 @@ rope_planner:
     iterations: 3           # CEM rounds at most
     time_budget_s: 0.2      # wall time per replanning step [s]
     seed: 0                 # sampling seed
+    spread_weight: 0.0      # risk: cost per metre of forecast spread (> 0 averse, < 0 exploring, 0 off)
+    spread_samples: 4       # prior samples per re-ranked candidate (spread_weight not 0)
     goal_tolerance_m: 0.02  # RMSE to the goal that counts as reached [m] (runtime)
     max_actions: 100        # actions per goal before giving up (runtime)
     publish: first          # what to publish per decision (first or whole) (runtime)
