@@ -218,3 +218,35 @@ def plot_reliability(record: dict, path: str | os.PathLike, title: str = "") -> 
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_spread_band(
+    mean: np.ndarray,
+    radius: np.ndarray,
+    truth: np.ndarray,
+    steps: Sequence[int],
+    path: str | os.PathLike,
+    title: str = "",
+) -> None:
+    """One rollout's sampled forecasts seen from above at ``steps`` (1-based): the samples' mean
+    rope ``mean (H, L, 3)`` [m], the band of its 90% radius ``radius (H, L)`` [m] and the true
+    rope ``truth (H, L, 3)`` [m]; axes in mm."""
+    from ropedreamer_core.uncertainty import band_edges
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(steps), figsize=(4.2 * len(steps), 4.0), squeeze=False)
+    for ax, step in zip(axes[0], steps):
+        left, right = band_edges(mean[step - 1], radius[step - 1])
+        outline = 1e3 * np.concatenate([left, right[::-1]])[:, :2]
+        ax.fill(outline[:, 0], outline[:, 1], color="C1", alpha=0.3, lw=0, label="90% spread")
+        ax.plot(*(1e3 * mean[step - 1, :, :2]).T, color="C1", lw=1.5, label="sample mean")
+        ax.plot(*(1e3 * truth[step - 1, :, :2]).T, color="k", lw=1.2, ls="--", label="truth")
+        ax.set_aspect("equal")
+        ax.set_title(f"t={step}", fontsize=10)
+        ax.set_xlabel("x [mm]")
+    axes[0][0].set_ylabel("y [mm]")
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -124,11 +124,10 @@ def spread_bands(positions: np.ndarray, radius: np.ndarray) -> dict[int, np.ndar
     return {k: spread_band(positions[k], radius[k]) for k in steps}
 
 
-def spread_band(points: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """The band ``radius (L,)`` [m] to either side of a rope ``points (L, 3)`` [m] in the table's
-    plane, as triangles for RViz: ``(6 (L - 1), 3)`` [m], two triangles per link. Each point's
-    side offsets are perpendicular (in XY) to the rope's direction there (central differences;
-    a point where the rope runs straight up takes its link's direction in XY, or +x)."""
+def band_edges(points: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two edges ``(L, 3)`` [m] of the band ``radius (L,)`` [m] to either side of a rope
+    ``points (L, 3)`` [m] in the table's plane: each point moved by its radius perpendicular (in
+    XY) to the rope's direction there (central differences; where the rope runs straight up, +x)."""
     points, radius = np.asarray(points, dtype=np.float64), np.asarray(radius, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or radius.shape != points.shape[:1] or len(points) < 2:
         raise ValueError(f"a band needs points (L, 3) with L >= 2 and radii (L,), got {points.shape}, {radius.shape}")
@@ -136,6 +135,11 @@ def spread_band(points: np.ndarray, radius: np.ndarray) -> np.ndarray:
     length = np.linalg.norm(tangent, axis=1, keepdims=True)
     tangent = np.where(length > 1e-12, tangent / np.maximum(length, 1e-12), [1.0, 0.0])
     side = np.column_stack([-tangent[:, 1], tangent[:, 0], np.zeros(len(points))]) * radius[:, None]
-    left, right = points + side, points - side
+    return points + side, points - side
+
+
+def spread_band(points: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """The band of :func:`band_edges` as triangles for RViz: ``(6 (L - 1), 3)`` [m], two per link."""
+    left, right = band_edges(points, radius)
     triangles = np.stack([left[:-1], right[:-1], left[1:], right[:-1], right[1:], left[1:]], axis=1)
     return triangles.reshape(-1, 3)

@@ -140,6 +140,7 @@ def test_calibrate_fits_on_validation_and_evaluate_reports_coverage_before_and_a
     record = next(iter(json.loads((out / "report.json").read_text())["models"].values()))["uncertainty"]
     assert record["samples"] == 8 and len(record["coverage"]) == 9 and len(record["coverage_calibrated"][0]) == 50
     assert [p.name for p in out.glob("reliability_*.png")] == [f"reliability_{tmp_path.name}.png"]
+    assert [p.name for p in out.glob("spread_band_*.png")] == [f"spread_band_{tmp_path.name}.png"]
     assert "calibrated |" in (out / "report.md").read_text()
 
 

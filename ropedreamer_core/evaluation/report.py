@@ -39,6 +39,7 @@ from ropedreamer_core.models.checkpoint import load_checkpoint
 from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.frames import reverse_chain
 from ropedreamer_core.models.registry import FAMILIES, family_of, parameter_count
+from ropedreamer_core.uncertainty import QUANTILES
 
 TABLE_STEPS = (1, 10, 30, 50)
 CROSSING_STEPS = (10, 50)
@@ -102,7 +103,8 @@ def evaluate(
     False feeds the models the noisy ropes unsmoothed (:class:`ModelIO`), to measure the smoothing.
     ``samples`` n > 0: the stochastic models also forecast n samples per rollout from their prior,
     and the report's ``uncertainty`` record measures their calibration
-    (:mod:`ropedreamer_core.evaluation.calibration`; ``reliability_<run>.png``)."""
+    (:mod:`ropedreamer_core.evaluation.calibration`; ``reliability_<run>.png``, and
+    ``spread_band_<run>.png``: a typical rollout and its 90% band from above)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dataset = load_dataset(data_dir)
@@ -153,9 +155,16 @@ def evaluate(
             spread, rms, seconds = sampled_spreads(forecaster, states, actions, starts, samples)
             record = uncertainty_metrics(spread, rms, truth, entry["rmse_mm_mean"], checkpoint.calibration)
             entry["uncertainty"] = {"samples": samples, "seconds_per_rollout": round(seconds, 4), **record}
-            from ropedreamer_core.plots import plot_reliability
+            from ropedreamer_core.plots import plot_reliability, plot_spread_band
 
             plot_reliability(record, out / f"reliability_{run}.png", title=f"{label}: {samples} samples per rollout")
+            shown = checkpoint.calibration.apply(spread) if checkpoint.calibration else spread
+            median = int(np.argsort(rmse_mm(spread.mean, truth)[:, -1])[len(truth) // 2])  # a typical rollout
+            radius90 = shown.radius[median, QUANTILES.index(0.9)]
+            plot_spread_band(
+                spread.mean[median], radius90, truth[median], (10, 50), out / f"spread_band_{run}.png",
+                title=f"{label}: rollout {median}, the median error at t=50",
+            )  # fmt: skip
         if noise_mm:
             entry["noise"] = noise_table(forecaster, states, actions, starts, truth, noise_mm, entry["rmse_mm_mean"])
         report["models"][label] = entry
