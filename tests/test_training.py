@@ -329,3 +329,35 @@ def test_the_adapt_preset_fine_tunes_with_small_batches_and_a_small_constant_lr(
     assert (saved["lr"], saved["lr_schedule"], saved["batch_size"], saved["mirror"]) == (1e-5, "constant", 16, True)
     assert (saved["epochs"], saved["patience"], saved["max_minutes"]) == (2, 15, 10.0)  # a flag overrides it
     assert len(metrics_rows(out)) == 2
+
+
+def test_observation_noise_reaches_the_inputs_only_and_the_targets_stay_clean(tiny_dataset_dir):
+    import numpy as np
+
+    from ropedreamer_core.data.dataset import load_dataset
+    from ropedreamer_core.denoise import smooth_ropes
+    from ropedreamer_core.training.trainer import Split, window_inputs
+
+    split = Split.of(load_dataset(tiny_dataset_dir), "train")
+    config = model_config("rssm-tiny", n_segments=split.points.shape[2])
+    io = ModelIO.fit(config, split.points, split.actions, 8)
+    rows = np.array([[0, 0], [1, 2]])
+    clean = window_inputs(io, split, rows, 8)
+    noise = 0.004 * np.random.default_rng(0).standard_normal((2, 8, *split.points.shape[2:]))
+    noisy = window_inputs(io, split, rows, 8, noise=noise)
+    assert clean.targets is None and noisy.targets.shape == clean.states.shape
+    assert not torch.allclose(noisy.states, clean.states)  # the model observes noisy (smoothed) ropes
+    # the targets are the clean ropes, in the frame the (smoothed) noisy first rope set
+    points = torch.stack([split.points[t, k : k + 8] for t, k in rows])
+    frame = io.frame(smooth_ropes(points + torch.from_numpy(noise).to(points))[:, 0])
+    torch.testing.assert_close(noisy.targets, io.encode_states(points, frame))
+
+
+@pytest.mark.slow
+def test_noise_augmented_training_is_deterministic_and_refused_for_one_step_models(tiny_dataset_dir, tmp_path):
+    noisy = dataclasses.replace(TINY, epochs=1, window=8, seed=2, observation_noise_mm=3.0)
+    runs = [train(tiny_dataset_dir, tmp_path / f"noisy{i}", noisy)["history"][0]["train_loss"] for i in range(2)]
+    plain = train(tiny_dataset_dir, tmp_path / "plain", dataclasses.replace(noisy, observation_noise_mm=0.0))
+    assert runs[0] == runs[1] != plain["history"][0]["train_loss"]
+    with pytest.raises(ValueError, match="observation_noise_mm: ganet-tiny has no loss on clean targets"):
+        train(tiny_dataset_dir, tmp_path / "ganet", dataclasses.replace(noisy, model="ganet-tiny", window=10))

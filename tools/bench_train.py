@@ -36,7 +36,8 @@ def training_step(name: str, precision: str):
     segments = torch.randint(0, config.n_segments, (BATCH, WINDOW - 1, 1)).float()
     actions = torch.cat([segments, 0.1 * torch.randn(BATCH, WINDOW - 1, 2)], dim=-1)
     train_config = trainer.TrainConfig(model=name, precision=precision)
-    return lambda: trainer.train_step(step, optimizer, states, actions, state_error, train_config, torch.device("cpu"))
+    inputs = trainer.ModelInputs(states, actions)
+    return lambda: trainer.train_step(step, optimizer, inputs, state_error, train_config, torch.device("cpu"))
 
 
 def pytorch_default_attention():

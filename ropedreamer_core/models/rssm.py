@@ -230,23 +230,30 @@ class RSSM(nn.Module):
         return 0.5 * (var_ratio + gap - 1.0 - var_ratio.log()).sum(-1)
 
     def loss(
-        self, states: torch.Tensor, actions: torch.Tensor, error: ErrorFn = state_error
+        self,
+        states: torch.Tensor,
+        actions: torch.Tensor,
+        error: ErrorFn = state_error,
+        targets: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, dict[str, float]]:
         """Training loss on windows ``states (B, W, D)``, ``actions (B, W-1, 3)``.
 
         ``error(prediction, target)`` maps ``(..., D)`` pairs to ``(...)`` errors (default
-        :func:`state_error`). Returns the scalar loss and its parts as floats.
+        :func:`state_error`). ``targets (B, W, D)``: what the reconstructions and predictions are
+        scored against when the observed ``states`` are noisy (observation-noise augmentation);
+        default the states themselves. Returns the scalar loss and its parts as floats.
         """
+        targets = states if targets is None else targets
         c = self.config
         window = states.shape[1]
         if window < c.min_window:
             raise ValueError(f"windows of {window} states are shorter than pred_horizon + 1 = {c.min_window}")
         filtered = self.observe(states, actions)
-        recon = error(self.decode_recon(filtered.h, filtered.z), states).mean()
+        recon = error(self.decode_recon(filtered.h, filtered.z), targets).mean()
         starts = list(range(0, window - c.pred_horizon, c.pred_stride))
         start = self.beliefs_at(filtered, states, starts)
         plan = torch.stack([actions[:, t : t + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)
-        target = torch.stack([states[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)
+        target = torch.stack([targets[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)
         pred = error(self.rollout(start, plan), target).mean()
         kl = self.kl(filtered.posterior, filtered.prior).mean()
         total = recon + pred + c.beta * kl

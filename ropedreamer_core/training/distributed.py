@@ -109,5 +109,9 @@ class LossModule(torch.nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, states: torch.Tensor, actions: torch.Tensor, error) -> tuple[torch.Tensor, dict[str, float]]:
-        return self.model.loss(states, actions, error=error)
+    def forward(
+        self, states: torch.Tensor, actions: torch.Tensor, error, targets: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
+        if targets is None:  # every family; clean targets apart from noisy inputs: the RSSMs
+            return self.model.loss(states, actions, error=error)
+        return self.model.loss(states, actions, error=error, targets=targets)

@@ -16,12 +16,13 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import inspect
 import logging
 import math
 import os
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
@@ -105,6 +106,13 @@ class TrainConfig:
         False, "reversal augmentation: half the windows numbered from the rope's other end (points and held segment)"
     )
     """:func:`~ropedreamer_core.models.frames.reverse_chain`, drawn independently of the mirror."""
+    observation_noise_mm: float = setting(
+        0.0,
+        "noise augmentation: each training window's ropes get Gaussian noise of a sigma drawn in "
+        "[0, this] mm per axis, smoothed as at inference; the targets stay clean (RSSMs; 0: off)",
+        low=0.0,
+        high=20.0,
+    )
     train_trajectories: int = setting(
         0, "train on the first N trajectories of the training split (learning curves; 0: all)", low=0
     )
@@ -199,6 +207,15 @@ def choose_device(device: str = "auto") -> torch.device:
     return torch.device(device)
 
 
+class ModelInputs(NamedTuple):
+    """Training windows as the model sees them: normalised ``states (n, window, D)``, ``actions
+    (n, window - 1, 3)`` and, under observation noise, the clean ``targets (n, window, D)``."""
+
+    states: torch.Tensor
+    actions: torch.Tensor
+    targets: torch.Tensor | None = None
+
+
 def window_inputs(
     io: ModelIO,
     split: Split,
@@ -206,18 +223,25 @@ def window_inputs(
     window: int,
     mirrored: np.ndarray | None = None,
     reversed_: np.ndarray | None = None,
-) -> tuple[torch.Tensor, torch.Tensor]:
+    noise: np.ndarray | None = None,
+) -> ModelInputs:
     """Windows ``rows`` of ``split`` as the model sees them (:meth:`ModelIO.encode`): normalised
     state vectors ``(n, window, D)`` and actions ``(n, window - 1, 3)``; windows where
     ``mirrored (n,)`` is true are reflected y -> -y first, those where ``reversed_ (n,)`` is true
-    numbered from the rope's other end."""
+    numbered from the rope's other end. ``noise (n, window, L, 3)`` [m]: added to the ropes the
+    model observes (then smoothed, as at inference), and the clean states in the same window
+    frames come third, as the loss targets."""
     points, actions = gather(split.points, split.actions, rows, window)
     if mirrored is not None and mirrored.any():
         points, actions = mirror_y(points, actions, torch.from_numpy(mirrored).to(points.device))
     if reversed_ is not None and reversed_.any():
         points, actions = reverse_chain(points, actions, torch.from_numpy(reversed_).to(points.device))
-    states, moves, _ = io.encode(points, actions)
-    return states, moves
+    if noise is None:
+        states, moves, _ = io.encode(points, actions)
+        return ModelInputs(states, moves)
+    noisy = points + torch.from_numpy(noise).to(points)
+    states, moves, frame = io.encode(noisy, actions)
+    return ModelInputs(states, moves, io.encode_states(points, frame))
 
 
 def _batches(rows: np.ndarray, batch_size: int, limit: int) -> list[np.ndarray]:
@@ -236,7 +260,8 @@ def validation_loss(
     totals: dict[str, float] = {}
     error = io.error()
     for batch in _batches(ranks.split(rows), batch_size, 0):
-        _, parts = model.loss(*window_inputs(io, split, batch, window), error=error)
+        inputs = window_inputs(io, split, batch, window)
+        _, parts = model.loss(inputs.states, inputs.actions, error=error)
         for key, value in parts.items():
             totals[key] = totals.get(key, 0.0) + value * len(batch)
     totals = ranks.sum(totals)
@@ -246,20 +271,19 @@ def validation_loss(
 def train_step(
     step: torch.nn.Module,
     optimizer: torch.optim.Optimizer,
-    states: torch.Tensor,
-    actions: torch.Tensor,
+    inputs: ModelInputs,
     error,
     config: TrainConfig,
     device: torch.device,
 ) -> dict[str, float]:
     """One optimizer step of ``step`` (a :class:`LossModule`, DDP-wrapped when distributed) on
-    model inputs ``states (n, window, D)``, ``actions (n, window - 1, 3)``; returns the loss parts."""
+    ``inputs`` (:func:`window_inputs`); returns the loss parts."""
     bf16 = config.precision == "bf16"
     with (
         sdpa_kernel(list(CPU_BF16_ATTENTION)) if bf16 and device.type == "cpu" else contextlib.nullcontext(),
         torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16),
     ):
-        loss, parts = step(states, actions, error)
+        loss, parts = step(inputs.states, inputs.actions, error, inputs.targets)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(step.parameters(), config.grad_clip)
@@ -357,6 +381,8 @@ def _train(
         train_split = _with_replay(train_split, config, dataset.n_segments, dataset.link_length_m)
     torch.manual_seed(config.seed)
     model = build_model(model_cfg)
+    if config.observation_noise_mm and "targets" not in inspect.signature(model.loss).parameters:
+        raise ValueError(f"observation_noise_mm: {config.model} has no loss on clean targets apart from its inputs")
     if source is not None:
         model.load_state_dict(source.model.state_dict())
         io = ModelIO(model_cfg, source.io.normalizer)
@@ -409,6 +435,7 @@ def _train(
         mirrored = rng.random(len(rows)) < 0.5 if config.mirror else np.zeros(len(rows), dtype=bool)
         reversed_ = rng.random(len(rows)) < 0.5 if config.reverse else np.zeros(len(rows), dtype=bool)
         model.train()
+        noise_rng = np.random.default_rng([config.seed, epoch, 0x5E5])  # its own stream: other draws unchanged
         start, sums, count = time.perf_counter(), {}, 0
         for i, batch in enumerate(_batches(rows, config.batch_size, config.max_batches_per_epoch)):
             part = slice(i * config.batch_size, i * config.batch_size + len(batch))
@@ -419,8 +446,13 @@ def _train(
             done += 1
             if not len(batch):  # a last batch smaller than the world size
                 continue
-            inputs = window_inputs(io, train_split, batch, config.window, flips, turns)
-            parts = train_step(step, optimizer, *inputs, error, config, dev)
+            noise = None
+            if config.observation_noise_mm:
+                sigma_m = 1e-3 * config.observation_noise_mm * noise_rng.random(len(batch))
+                shape = (len(batch), config.window, *train_split.points.shape[2:])
+                noise = sigma_m[:, None, None, None] * noise_rng.standard_normal(shape)
+            inputs = window_inputs(io, train_split, batch, config.window, flips, turns, noise)
+            parts = train_step(step, optimizer, inputs, error, config, dev)
             for key, value in parts.items():
                 sums[key] = sums.get(key, 0.0) + value * len(batch)
             count += len(batch)

@@ -15,7 +15,7 @@ import torch
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import build_model, model_config
 from ropedreamer_core.training.distributed import LossModule, Ranks, init_ranks, launched_by_torchrun, leave
-from ropedreamer_core.training.trainer import TrainConfig, train_step
+from ropedreamer_core.training.trainer import ModelInputs, TrainConfig, train_step
 
 MODELS = ("rssm-det-tiny", "ganet-tiny", "inbilstm-tiny")
 """Deterministic in training (no sampled latents), so one step is a function of its batch."""
@@ -56,7 +56,7 @@ def main(out: str) -> None:
             grads.update({k: p.grad.clone() for k, p in model.named_parameters() if p.grad is not None})
 
         optimizer.register_step_pre_hook(keep_grads)
-        train_step(step, optimizer, states, moves, io.error(), TrainConfig(grad_clip=1e9), device)
+        train_step(step, optimizer, ModelInputs(states, moves), io.error(), TrainConfig(grad_clip=1e9), device)
         results[name] = {"grads": grads, "weights": {k: v.clone() for k, v in model.state_dict().items()}}
     if ranks.is_main:
         torch.save(results, out)
