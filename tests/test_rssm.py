@@ -112,6 +112,18 @@ def test_sampling_only_in_training_mode_and_never_in_the_ablation():
 
 
 @pytest.mark.slow
+def test_the_loss_scores_reconstructions_and_predictions_against_the_targets_given():
+    model = tiny().eval()  # eval: no sampling, so the losses compare exactly
+    states, actions = random_batch(batch=2, steps=12)
+    clean = states + 0.5  # another "truth" than the observed states
+    _, default = model.loss(states, actions)
+    _, same = model.loss(states, actions, targets=states)
+    _, other = model.loss(states, actions, targets=clean)
+    assert same == default
+    assert other["recon"] != default["recon"] and other["pred"] != default["pred"]
+    assert other["kl"] == default["kl"]  # the posterior still filters the observed states
+
+
 def test_tiny_model_overfits_a_tiny_batch():
     model = tiny().train()
     states, actions = random_batch(batch=2, steps=12)

@@ -77,9 +77,16 @@ BUGS = (
     Bug(
         "rssm: targets one step late",
         "ropedreamer_core/models/rssm.py",
-        "target = torch.stack([states[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
-        "target = torch.stack([states[:, t + 2 : t + 2 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
+        "target = torch.stack([targets[:, t + 1 : t + 1 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
+        "target = torch.stack([targets[:, t + 2 : t + 2 + c.pred_horizon] for t in starts], dim=1).flatten(0, 1)",
         ("tests/test_rssm.py", "tests/test_models_contract.py"),
+    ),
+    Bug(
+        "rssm: the clean targets of noise augmentation ignored",
+        "ropedreamer_core/models/rssm.py",
+        "targets = states if targets is None else targets",
+        "targets = states",
+        ("tests/test_rssm.py",),
     ),
     Bug(
         "one-step models: targets one step late",
