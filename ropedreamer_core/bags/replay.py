@@ -18,7 +18,7 @@ from ropedreamer_core.bags.reader import (
     read_rope_bag,
 )
 from ropedreamer_core.data import manifest as manifest_io
-from ropedreamer_core.evaluation.metrics import rmse_mm, topology_matches
+from ropedreamer_core.evaluation.metrics import coverage, rmse_mm, topology_matches
 from ropedreamer_core.perception import RopeInput
 
 
@@ -162,8 +162,9 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
         errors[k, :steps] = rmse_mm(forecast.positions[:steps], truth[:steps])
         radius = spreads.get((plans[k][0], forecast.stamp), [None]).pop(0) if plans[k] else None
         if radius is not None and radius.shape == forecast.positions.shape[:2]:
-            distance = np.linalg.norm(forecast.positions[:steps] - truth[:steps], axis=-1)  # (steps, L)
-            covered[k, :steps] = (distance <= radius[:steps]).mean(axis=-1)
+            covered[k, :steps] = coverage(
+                forecast.positions[None, :steps], radius[None, None, :steps], truth[None, :steps]
+            )[0]
         matches[k, :steps] = topology_matches(forecast.positions[None, :steps], truth[None, :steps])[0]
     scored = ~np.isnan(errors[:, 0]) if horizon else np.zeros(0, dtype=bool)
     if not scored.any():

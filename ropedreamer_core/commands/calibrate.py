@@ -33,6 +33,8 @@ def run(args: argparse.Namespace) -> None:
     if args.split == "test":
         raise CliError("calibrate on a validation split, not the test split the reports score")
     source = args.checkpoint or str(default_checkpoint())
+    if Path(args.out).resolve() == Path(source).resolve():
+        raise CliError("--out must not overwrite the checkpoint it calibrates")
     checkpoint = load_checkpoint(source)
     forecaster = checkpoint.forecaster()
     if not forecaster.samples:
@@ -44,8 +46,6 @@ def run(args: argparse.Namespace) -> None:
         raise CliError(f"{args.data} has no {args.split} trajectories")
     starts = rollout_starts(len(states), states.shape[1], WARMUP, HORIZON, ROLLOUT_STRIDE, limit=args.rollouts)
     calibration, shares = fit_calibration(forecaster, states, actions, starts, args.samples)
-    if Path(args.out).resolve() == Path(source).resolve():
-        raise CliError("--out must not overwrite the checkpoint it calibrates")
     with_calibration(source, args.out, calibration)
     print(f"{len(starts)} rollouts of the {args.split} split of {args.data}, {args.samples} samples each")
     print(

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from ropedreamer_core.data.dataset import load_dataset
-from ropedreamer_core.evaluation.calibration import sampled_spreads, uncertainty_metrics
+from ropedreamer_core.evaluation.calibration import REPORTED_QUANTILES, sampled_spreads, uncertainty_metrics
 from ropedreamer_core.evaluation.metrics import (
     accuracy_on_crossing_states,
     has_crossing,
@@ -274,7 +274,7 @@ def uncertainty_table(report: dict) -> list[str]:
     if not rows:
         return []
     steps = rows[0][1]["steps"]
-    cells = [f"{int(100 * q)}% covers t={s}" for q in (0.5, 0.9) for s in steps]
+    cells = [f"{int(100 * q)}% covers t={s}" for q in REPORTED_QUANTILES for s in steps]
     lines = [
         "",
         "Sampled forecasts: share of true points within the per-point 50% and 90% radii of the samples "
@@ -289,7 +289,7 @@ def uncertainty_table(report: dict) -> list[str]:
         for key, words in (("coverage", ""), ("coverage_calibrated", ", calibrated")):
             if key not in u:
                 continue
-            shares = [u[key][quantiles.index(q)][s - 1] for q in (0.5, 0.9) for s in steps]
+            shares = [u[key][quantiles.index(q)][s - 1] for q in REPORTED_QUANTILES for s in steps]
             ratios = dict(zip(u["steps"], u["sample_mean_over_plain"]))
             lines.append(
                 f"| {name}{words} | {u['samples']} | "

@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
-import inspect
 import logging
 import math
 import os
@@ -41,6 +40,7 @@ from ropedreamer_core.models.checkpoint import (
 from ropedreamer_core.models.frames import FRAMES, mirror_y, reverse_chain
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import MODEL_NAMES, build_model, model_config
+from ropedreamer_core.models.rssm import RSSM
 from ropedreamer_core.settings import check_settings, setting
 from ropedreamer_core.training.distributed import LossModule, Ranks, init_ranks, leave
 from ropedreamer_core.training.windows import epoch_windows, fixed_windows, gather
@@ -381,7 +381,7 @@ def _train(
         train_split = _with_replay(train_split, config, dataset.n_segments, dataset.link_length_m)
     torch.manual_seed(config.seed)
     model = build_model(model_cfg)
-    if config.observation_noise_mm and "targets" not in inspect.signature(model.loss).parameters:
+    if config.observation_noise_mm and not isinstance(model, RSSM):
         raise ValueError(f"observation_noise_mm: {config.model} has no loss on clean targets apart from its inputs")
     if source is not None:
         model.load_state_dict(source.model.state_dict())
