@@ -19,10 +19,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ropedreamer_core.denoise import smooth_ropes
+from ropedreamer_core.denoise import fit_chains, noise_estimate_m, smooth_ropes
 from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M
 from ropedreamer_core.plans import check_rope_state
 
+CHAIN_FIT_RESIDUAL = 1.4
+"""Largest RMS per axis a point-for-point chain fit may leave of a rope of L points, in units of
+its estimated noise: 0.6 to 1.35 for the model's points with noise of 0.5 to 5 mm, 1.5 and more
+for points spaced from 0.5 to 1.5 link lengths (docs/noise.md)."""
 DEFAULT_LENGTH_TOLERANCE = 0.15
 """Relative length difference accepted by :func:`resample_rope` (see the module docstring)."""
 MIN_POINTS = 2
@@ -46,9 +50,12 @@ def resample_rope(
     repeated points are dropped first, sensor noise smoothed by
     :func:`~ropedreamer_core.denoise.smooth_ropes`), from end 0 to the model rope's far end, then chained
     so that consecutive points are exactly ``link_length_m`` apart: point i + 1 is one link
-    from point i towards its arc-length position. ``ValueError`` (one line) for non-finite
-    points, fewer than :data:`MIN_POINTS` distinct points, or a length off by more than
-    ``length_tolerance`` from (L - 1) and from L link lengths.
+    from point i towards its arc-length position. A rope of exactly L points is taken for the
+    model's own points with noise and fitted point for point instead
+    (:func:`~ropedreamer_core.denoise.fit_chains`, as the model input does), unless the fit
+    leaves more of the points than their noise explains (then they were spaced otherwise).
+    ``ValueError`` (one line) for non-finite points, fewer than :data:`MIN_POINTS` distinct
+    points, or a length off by more than ``length_tolerance`` from (L - 1) and from L link lengths.
     """
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -60,14 +67,26 @@ def resample_rope(
     points, steps = points[keep], steps[steps > 1e-9]
     if len(points) < MIN_POINTS:
         raise ValueError(f"a rope needs at least {MIN_POINTS} distinct points, got {len(points)}")
-    points = smooth_ropes(torch.from_numpy(points)).numpy()  # noise inflates the length
+    observed = torch.from_numpy(points)
+    points = smooth_ropes(observed).numpy()  # noise inflates the length
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     length = float(steps.sum())
     links = _links_spanned(length, n_points, link_length_m, length_tolerance)
+    if len(observed) == n_points:  # the model's points with noise, or points spaced otherwise
+        fitted = fit_chains(observed, link_length_m)
+        if _fits_its_noise(fitted, observed):
+            return fitted.numpy()
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     targets = np.linspace(0.0, length * (n_points - 1) / links, n_points)
     placed = np.stack([np.interp(targets, arc, points[:, axis]) for axis in range(3)], axis=1)
     return _chain(placed, link_length_m)
+
+
+def _fits_its_noise(fitted: torch.Tensor, observed: torch.Tensor) -> bool:
+    """Whether a chain fitted point for point leaves of ``observed (L, 3)`` [m] no more than its
+    estimated noise explains (:data:`CHAIN_FIT_RESIDUAL`); points at another spacing leave more."""
+    residual = float((fitted - observed).square().mean().sqrt())
+    return residual <= CHAIN_FIT_RESIDUAL * float(noise_estimate_m(observed)) + 1e-9
 
 
 def _links_spanned(length_m: float, n_points: int, link_length_m: float, tolerance: float) -> int:

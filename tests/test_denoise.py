@@ -1,4 +1,5 @@
-"""Smoothing noisy observed ropes: exact chains untouched, noise estimated and reduced."""
+"""Smoothing noisy observed ropes: exact chains untouched, noise estimated and reduced, and the
+model's ropes fitted by exact chains."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from ropedreamer_core.denoise import noise_estimate_m, smooth_ropes
+from ropedreamer_core import denoise
+from ropedreamer_core.denoise import fit_chains, noise_estimate_m, smooth_ropes
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.normalization import Normalizer
 from ropedreamer_core.models.registry import model_config
@@ -32,6 +34,8 @@ def test_exact_chains_pass_bit_for_bit(ropes):
     assert float(noise_estimate_m(ropes).max()) < 1e-7
     assert torch.equal(smooth_ropes(ropes), ropes)
     assert torch.equal(smooth_ropes(ropes.float()), ropes.float())
+    assert torch.equal(fit_chains(ropes, 0.01), ropes)
+    assert torch.equal(fit_chains(ropes.float(), 0.01), ropes.float())
 
 
 @pytest.mark.parametrize(
@@ -45,15 +49,50 @@ def test_noise_is_estimated_and_smoothed_away(ropes, sigma_mm, low, high, gain):
     assert smoothed * gain <= raw  # measured 1.6x, 2.0x, 2.2x
 
 
+@pytest.mark.parametrize("sigma_mm, gain", [(1.0, 1.2), (2.0, 1.2), (5.0, 1.15)])
+def test_the_chain_fit_gives_exact_chains_nearer_the_rope_than_the_free_smoother(ropes, sigma_mm, gain):
+    noisy = _noisy(ropes, sigma_mm)
+    fitted = fit_chains(noisy, 0.01)
+    links = torch.linalg.vector_norm(fitted.diff(dim=-2), dim=-1)
+    torch.testing.assert_close(links, torch.full_like(links, 0.01), rtol=1e-9, atol=0.0)
+    assert _rmse_mm(fitted, ropes) * gain <= _rmse_mm(smooth_ropes(noisy), ropes)  # measured 1.4x, 1.3x, 1.25x
+    assert torch.equal(fit_chains(fitted, 0.01), fitted)  # an exact chain is left alone
+
+
+def test_the_chain_fit_reaches_the_minimum_of_its_objective(ropes, monkeypatch):
+    """Run long enough, the fit is where the objective's gradient over every chain of that link
+    length is zero; CHAIN_ITERATIONS steps come within 0.1% of that minimum and 0.2 mm of its points."""
+    noisy = _noisy(ropes[:4], 5.0, seed=2)
+    lam = denoise.CHAIN_SMOOTHING_PER_MM2 * (1e3 * noise_estimate_m(noisy)) ** 2
+
+    def objective(fitted: torch.Tensor) -> tuple[torch.Tensor, float]:
+        links = (fitted.diff(dim=-2) / 0.01).requires_grad_(True)
+        origin = (fitted[:, 0] / 0.01).requires_grad_(True)
+        unit = torch.nn.functional.normalize(links, dim=-1)
+        chain = torch.cat([origin[:, None], origin[:, None] + unit.cumsum(1)], dim=1)
+        value = ((chain - noisy / 0.01) ** 2).sum((1, 2)) + lam * (unit.diff(dim=1) ** 2).sum((1, 2))
+        gradient = torch.autograd.grad(value.sum(), [origin, links])
+        return value.detach(), max(float(g.abs().max()) for g in gradient)
+
+    fitted = fit_chains(noisy, 0.01)
+    monkeypatch.setattr(denoise, "CHAIN_ITERATIONS", 30)
+    converged = fit_chains(noisy, 0.01)
+    (value, _), (minimum, gradient) = objective(fitted), objective(converged)
+    assert gradient < 1e-6 * float(minimum.min())  # measured 4e-6 against ~45
+    assert bool((value <= 1.001 * minimum).all())
+    assert 1e3 * float((fitted - converged).norm(dim=-1).max()) < 0.2  # measured 0.15 mm
+
+
 def test_batches_smooth_each_rope_on_its_own(ropes):
     mixed = torch.stack([ropes[0], _noisy(ropes[1:2], 2.0)[0], _noisy(ropes[2:3], 5.0, seed=1)[0]])
-    together = smooth_ropes(mixed.reshape(1, 3, 70, 3)).reshape(3, 70, 3)
-    alone = torch.stack([smooth_ropes(rope[None])[0] for rope in mixed])
-    assert torch.allclose(together, alone, atol=1e-12)
-    assert torch.equal(together[0], ropes[0])
+    for smooth in (smooth_ropes, lambda points: fit_chains(points, 0.01)):
+        together = smooth(mixed.reshape(1, 3, 70, 3)).reshape(3, 70, 3)
+        alone = torch.stack([smooth(rope[None])[0] for rope in mixed])
+        assert torch.allclose(together, alone, atol=1e-12)
+        assert torch.equal(together[0], ropes[0])
 
 
-def test_the_model_input_smooths_noisy_ropes_unless_told_not_to(ropes):
+def test_the_model_input_fits_chains_to_noisy_ropes_unless_told_not_to(ropes):
     config = model_config("rssm-tiny", n_segments=70)
     normalizer = Normalizer.isotropic(config.state_dim, 0.05)
     window = ropes[None, :5].float()
@@ -62,7 +101,7 @@ def test_the_model_input_smooths_noisy_ropes_unless_told_not_to(ropes):
     on, off = ModelIO(config, normalizer), ModelIO(config, normalizer, denoise=False)
     assert torch.equal(on.encode(window, still)[0], off.encode(window, still)[0])
     assert not torch.allclose(on.encode(noisy, still)[0], off.encode(noisy, still)[0])
-    assert torch.allclose(on.encode(noisy, still)[0], off.encode(smooth_ropes(noisy), still)[0])
+    assert torch.allclose(on.encode(noisy, still)[0], off.encode(fit_chains(noisy, 0.01), still)[0])
 
 
 def test_a_rope_with_5_mm_of_noise_is_resampled_not_refused(ropes):
@@ -71,3 +110,22 @@ def test_a_rope_with_5_mm_of_noise_is_resampled_not_refused(ropes):
     assert np.linalg.norm(np.diff(noisy[0], axis=0), axis=1).sum() > 1.4 * 0.69
     resampled = torch.from_numpy(np.stack([resample_rope(rope, 70, 0.01) for rope in noisy]))
     assert _rmse_mm(resampled, ropes) < 0.75 * _rmse_mm(torch.from_numpy(noisy), ropes)
+
+
+def test_the_models_own_points_are_fitted_point_for_point_and_other_spacings_are_not(ropes):
+    """70 noisy points one link apart are the model's points: resampled, they get the model
+    input's chain fit. 70 points spaced from 0.5 to 1.5 link lengths would be put tens of mm off
+    by that fit; the residual check sends them through the arc-length resampling instead."""
+    noisy = _noisy(ropes[:4], 5.0).numpy()
+    for rope in noisy:
+        np.testing.assert_array_equal(resample_rope(rope, 70, 0.01), fit_chains(torch.from_numpy(rope), 0.01).numpy())
+    along = np.concatenate([[0.0], np.cumsum(np.linspace(0.5, 1.5, 69))])
+    along *= 69 / along[-1]  # in link lengths from end 0
+    rng = np.random.default_rng(3)
+    for clean in ropes[:4].numpy():
+        spaced = np.stack([np.interp(along, np.arange(70), clean[:, axis]) for axis in range(3)], axis=1)
+        spaced += 1e-3 * rng.standard_normal(spaced.shape)
+        resampled = torch.from_numpy(resample_rope(spaced, 70, 0.01))
+        fitted = fit_chains(torch.from_numpy(spaced), 0.01)
+        truth = torch.from_numpy(clean)[None]
+        assert _rmse_mm(resampled[None], truth) < 3.0 < 30.0 < _rmse_mm(fitted[None], truth)  # measured ~1 and ~73 mm

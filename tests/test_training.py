@@ -335,7 +335,7 @@ def test_observation_noise_reaches_the_inputs_only_and_the_targets_stay_clean(ti
     import numpy as np
 
     from ropedreamer_core.data.dataset import load_dataset
-    from ropedreamer_core.denoise import smooth_ropes
+    from ropedreamer_core.denoise import fit_chains
     from ropedreamer_core.training.trainer import Split, window_inputs
 
     split = Split.of(load_dataset(tiny_dataset_dir), "train")
@@ -349,7 +349,7 @@ def test_observation_noise_reaches_the_inputs_only_and_the_targets_stay_clean(ti
     assert not torch.allclose(noisy.states, clean.states)  # the model observes noisy (smoothed) ropes
     # the targets are the clean ropes, in the frame the (smoothed) noisy first rope set
     points = torch.stack([split.points[t, k : k + 8] for t, k in rows])
-    frame = io.frame(smooth_ropes(points + torch.from_numpy(noise).to(points))[:, 0])
+    frame = io.frame(fit_chains(points + torch.from_numpy(noise).to(points), config.link_length_m)[:, 0])
     torch.testing.assert_close(noisy.targets, io.encode_states(points, frame))
 
 

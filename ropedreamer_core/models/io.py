@@ -9,8 +9,9 @@ Shapes: points ``(B, W, L, 3)`` [m] in the world frame, actions ``(B, W-1, 3)`` 
 ``[segment, dx_m, dy_m]``; model side: normalised state vectors ``(B, W, D)`` and normalised
 actions ``(B, W-1, 3)`` in the window frame of each window's first state.
 
-Observed ropes with sensor noise are smoothed before anything else (:mod:`ropedreamer_core.denoise`):
-exact chains, as the simulator and the perception front end's resampler give them, pass unchanged.
+Observed ropes with sensor noise are replaced by the nearest smooth exact chain before anything else
+(:func:`~ropedreamer_core.denoise.fit_chains`): exact chains, as the simulator and the perception
+front end's resampler give them, pass unchanged.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from ropedreamer_core import kinematics
-from ropedreamer_core.denoise import smooth_ropes
+from ropedreamer_core.denoise import fit_chains
 from ropedreamer_core.models.base import ErrorFn, ModelConfig, state_error
 from ropedreamer_core.models.frames import (
     WindowFrame,
@@ -39,8 +40,8 @@ def as_tensor(x, device: torch.device, dtype: torch.dtype = torch.float32) -> to
 class ModelIO:
     """World rope points and raw actions <-> what a model of ``config`` sees.
 
-    ``denoise``: smooth noisy observed ropes (:func:`~ropedreamer_core.denoise.smooth_ropes`);
-    off only to measure what the smoothing gains."""
+    ``denoise``: fit smooth exact chains to noisy observed ropes
+    (:func:`~ropedreamer_core.denoise.fit_chains`); off only to measure what that gains."""
 
     def __init__(self, config: ModelConfig, normalizer: Normalizer, denoise: bool = True):
         if normalizer.state_mean.shape != (config.state_dim,):
@@ -108,7 +109,7 @@ class ModelIO:
         smoothed first)."""
         points = self.check_points(points)
         if self.denoise:
-            points = smooth_ropes(points)
+            points = fit_chains(points, self.config.link_length_m)
         frame = self.frame(points[:, 0])
         return self.encode_states(points, frame), self.encode_actions(actions, frame), frame
 
