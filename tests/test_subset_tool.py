@@ -15,8 +15,8 @@ from ropedreamer_core.data.dataset import load_dataset
 TOOL = Path(__file__).parents[1] / "tools" / "subset_dataset.py"
 
 
-def _subset(source: Path, out: Path, *takes: str) -> subprocess.CompletedProcess:
-    args = [sys.executable, str(TOOL), str(source), str(out)] + [f"--take={t}" for t in takes]
+def _subset(source: Path, out: Path, *takes: str, role: str = "test") -> subprocess.CompletedProcess:
+    args = [sys.executable, str(TOOL), str(source), str(out), f"--as={role}"] + [f"--take={t}" for t in takes]
     return subprocess.run(args, capture_output=True, text=True, timeout=120)
 
 
@@ -42,3 +42,19 @@ def test_an_unfinished_generation_gives_the_trajectories_it_has(tiny_dataset_dir
     assert load_dataset(tmp_path / "sub").manifest["subset"]["trajectories"] == manifest["split"]["val"]
     refused = _subset(unfinished, tmp_path / "other", "everything")
     assert refused.returncode != 0 and "--take must be train, val or test" in refused.stderr
+
+
+def test_own_keeps_each_trajectory_in_the_split_the_source_gives_it(tiny_dataset_dir, tmp_path):
+    source = load_dataset(tiny_dataset_dir)
+    done = _subset(tiny_dataset_dir, tmp_path / "own", "train:0:2", "val", "test", role="own")
+    assert done.returncode == 0, done.stderr
+    subset = load_dataset(tmp_path / "own")
+    original = np.asarray(subset.manifest["subset"]["trajectories"])
+    for name in ("train", "val", "test"):
+        kept = original[subset.split(name)]
+        assert set(kept.tolist()) <= set(source.split(name).tolist())
+        assert np.array_equal(subset.states[subset.split(name)], source.states[kept])
+    assert len(subset.split("train")) == len(source.split("train")[:2])
+    assert len(subset.split("val")) == len(source.split("val")) and len(subset.split("test")) == len(
+        source.split("test")
+    )

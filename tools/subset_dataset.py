@@ -1,5 +1,6 @@
 """Chosen trajectories of a dataset, finished or not, as a dataset whose test split holds them all
-(``--as val``: its validation split, e.g. to calibrate on).
+(``--as val``: its validation split, e.g. to calibrate on; ``--as own``: each keeps the split the
+source's spec gives it, e.g. to train on the finished part of a generation).
 
 ``--take NAME[:START:STOP]`` picks split NAME (``train``, ``val``, ``test``) of the source's
 spec, or the slice START:STOP of it (in trajectory order); repeatable. Two uses:
@@ -9,7 +10,9 @@ spec, or the slice START:STOP of it (in trajectory order); repeatable. Two uses:
   very ones the finished dataset will test on;
 - a larger held-out set of a small dataset: its test split and the training trajectories an
   adaptation run did not use (``--take test --take train:40:80`` beside ``train
-  --train-trajectories 40``).
+  --train-trajectories 40``);
+- the finished part of a long generation, to train on while it goes on (``--take train --take
+  val --take test --as own``): the same trajectories stay in the same splits when it finishes.
 
 The source directory, its spec, the picks and the original trajectory numbers are recorded under
 the new manifest's ``subset``; the other splits are empty::
@@ -42,7 +45,13 @@ def main() -> None:
     parser.add_argument("source", type=Path, help="a dataset directory, finished or not")
     parser.add_argument("out", type=Path, help="new dataset directory")
     parser.add_argument("--take", action="append", required=True, help="split[:start:stop] to take (repeatable)")
-    parser.add_argument("--as", dest="role", choices=("test", "val"), default="test", help="the split that holds them")
+    parser.add_argument(
+        "--as",
+        dest="role",
+        choices=("test", "val", "own"),
+        default="test",
+        help="the split that holds them (own: the split of the source's spec)",
+    )
     args = parser.parse_args()
     source = manifest_io.read_manifest(args.source)
     spec = source["spec"]
@@ -64,7 +73,12 @@ def main() -> None:
     manifest_io.write_shard(args.out / manifest_io.shard_name(0), np.arange(n), np.stack(states), np.stack(actions), [])
     subset = {"source": str(args.source), "source_spec": spec, "take": args.take, "trajectories": original}
     manifest = manifest_io.finalize(args.out, own_spec, 1, source["rope"], extra={"subset": subset})
-    manifest["split"] = {"train": [], "val": [], "test": [], args.role: list(range(n))}
+    if args.role == "own":
+        manifest["split"] = {
+            name: [k for k, index in enumerate(original) if index in set(split[name])] for name in split
+        }
+    else:
+        manifest["split"] = {"train": [], "val": [], "test": [], args.role: list(range(n))}
     manifest_io.write_manifest(args.out, manifest)
     print(f"{n} of the {len(wanted)} trajectories of {', '.join(args.take)} in {args.source} written to {args.out}")
 
