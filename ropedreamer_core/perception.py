@@ -74,7 +74,7 @@ def resample_rope(
     links = _links_spanned(length, n_points, link_length_m, length_tolerance)
     if len(observed) == n_points:  # the model's points with noise, or points spaced otherwise
         fitted = fit_chains(observed, link_length_m)
-        if _fits_its_noise(fitted, observed):
+        if _fits_its_noise(fitted, observed, link_length_m):
             return fitted.numpy()
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     targets = np.linspace(0.0, length * (n_points - 1) / links, n_points)
@@ -82,9 +82,13 @@ def resample_rope(
     return _chain(placed, link_length_m)
 
 
-def _fits_its_noise(fitted: torch.Tensor, observed: torch.Tensor) -> bool:
-    """Whether a chain fitted point for point leaves of ``observed (L, 3)`` [m] no more than its
-    estimated noise explains (:data:`CHAIN_FIT_RESIDUAL`); points at another spacing leave more."""
+def _fits_its_noise(fitted: torch.Tensor, observed: torch.Tensor, link_length_m: float) -> bool:
+    """Whether a chain fitted point for point is one (links within 1 µm of ``link_length_m``: a
+    rope too clean to fit comes back as it was) and leaves of ``observed (L, 3)`` [m] no more than
+    its estimated noise explains (:data:`CHAIN_FIT_RESIDUAL`); points at another spacing leave more."""
+    links = torch.linalg.vector_norm(fitted.diff(dim=0), dim=-1)
+    if float((links - link_length_m).abs().max()) > 1e-6:
+        return False
     residual = float((fitted - observed).square().mean().sqrt())
     return residual <= CHAIN_FIT_RESIDUAL * float(noise_estimate_m(observed)) + 1e-9
 

@@ -129,3 +129,14 @@ def test_the_models_own_points_are_fitted_point_for_point_and_other_spacings_are
         fitted = fit_chains(torch.from_numpy(spaced), 0.01)
         truth = torch.from_numpy(clean)[None]
         assert _rmse_mm(resampled[None], truth) < 3.0 < 30.0 < _rmse_mm(fitted[None], truth)  # measured ~1 and ~73 mm
+
+
+def test_seventy_clean_points_at_another_spacing_become_a_chain_of_the_models_links(ropes):
+    """Too clean for the chain fit (no noise in their spacing) but 1.4% too far apart: they are
+    resampled by arc length into exact 10 mm links, not passed on as they are."""
+    clean = ropes[0].numpy()
+    stretched = clean[0] + (clean - clean[0]) * 70 / 69  # the L-link rope of a tracker
+    resampled = resample_rope(stretched, 70, 0.01)
+    links = np.linalg.norm(np.diff(resampled, axis=0), axis=1)
+    np.testing.assert_allclose(links, 0.01, rtol=1e-9)
+    assert not np.allclose(resampled, stretched, atol=1e-3)
