@@ -20,9 +20,9 @@ the spread of its point spacing and smooths it by as much:
   (the residual step rebuilds its forecast link by link from the held point, so the free
   smoother's uneven links added up along the rope).
 
-Both constants were chosen on validation data (docs/noise.md); a larger one blurs the rope's
-real bends, a smaller one leaves noise. Trackers that space their points unevenly inflate the
-estimate (more smoothing than needed).
+Both constants were chosen on tuning data, apart from the held-out figures (docs/noise.md); a
+larger one blurs the rope's real bends, a smaller one leaves noise. Trackers that space their
+points unevenly inflate the estimate (more smoothing than needed).
 """
 
 from __future__ import annotations
@@ -91,9 +91,10 @@ def smooth_ropes(points: torch.Tensor) -> torch.Tensor:
 
 def fit_chains(points: torch.Tensor, link_length_m: float) -> torch.Tensor:
     """Ropes ``(..., L, 3)`` [m] whose points lie one ``link_length_m`` apart along the rope,
-    each replaced by the exact chain of that link length that :func:`smooth_ropes`' objective
-    prefers (module docstring): links exactly ``link_length_m`` long. Ropes under the noise
-    floor, and ropes of fewer than 4 points, are returned as they are."""
+    each replaced by the exact chain of that link length that minimises the Whittaker objective
+    with λ from :data:`CHAIN_SMOOTHING_PER_MM2` (module docstring): links exactly
+    ``link_length_m`` long. Ropes under the noise floor, and ropes of fewer than 4 points, are
+    returned as they are."""
     found = _noisy_ropes(points)
     if found is None:
         return points
@@ -162,7 +163,8 @@ def _gauss_newton_chains(observed: torch.Tensor, start: torch.Tensor, lam: torch
             ],
             dim=1,
         )
-        step = torch.linalg.solve(normal, -gradient[..., None])[..., 0]
+        step, failed = torch.linalg.solve_ex(normal, -gradient[..., None])
+        step = torch.where(failed.reshape(-1, 1) == 0, step[..., 0], 0.0)  # a degenerate rope keeps its start
         origin = origin + step[:, :3]
         turn = (planes @ step[:, 3:].reshape(batch, n - 1, 2, 1))[..., 0]
         links = F.normalize(links + turn, dim=-1)

@@ -27,6 +27,12 @@ CHAIN_FIT_RESIDUAL = 1.4
 """Largest RMS per axis a point-for-point chain fit may leave of a rope of L points, in units of
 its estimated noise: 0.6 to 1.35 for the model's points with noise of 0.5 to 5 mm, 1.5 and more
 for points spaced from 0.5 to 1.5 link lengths (docs/noise.md)."""
+CAPSULE_END_RESIDUAL = 0.97
+"""A rope of L points counts as one that includes the far capsule end (L links) when a chain of L
+points spanning L links leaves less than this fraction of what the model's chain leaves. For the
+model's points with noise the ratio is above 0.93 for 99 ropes in 100 at σ = 1 mm (about 1.0 at
+5 mm); for ropes with the capsule end it is at most 0.91 at σ = 1 mm and 0.97 at 2 mm (at 5 mm
+the two overlap, and either fit is about as near the rope as the other)."""
 DEFAULT_LENGTH_TOLERANCE = 0.15
 """Relative length difference accepted by :func:`resample_rope` (see the module docstring)."""
 MIN_POINTS = 2
@@ -53,7 +59,9 @@ def resample_rope(
     from point i towards its arc-length position. A rope of exactly L points is taken for the
     model's own points with noise and fitted point for point instead
     (:func:`~ropedreamer_core.denoise.fit_chains`, as the model input does), unless the fit
-    leaves more of the points than their noise explains (then they were spaced otherwise).
+    leaves more of the points than their noise explains (then they were spaced otherwise) or
+    clearly more than a fit of L points spanning L links (:data:`CAPSULE_END_RESIDUAL`: a rope
+    that includes the far capsule end).
     ``ValueError`` (one line) for non-finite points, fewer than :data:`MIN_POINTS` distinct
     points, or a length off by more than ``length_tolerance`` from (L - 1) and from L link lengths.
     """
@@ -74,12 +82,20 @@ def resample_rope(
     links = _links_spanned(length, n_points, link_length_m, length_tolerance)
     if len(observed) == n_points:  # the model's points with noise, or points spaced otherwise
         fitted = fit_chains(observed, link_length_m)
-        if _fits_its_noise(fitted, observed, link_length_m):
+        spanning_all = fit_chains(observed, link_length_m * n_points / (n_points - 1))  # with the far capsule end
+        if _fits_its_noise(fitted, observed, link_length_m) and _residual_m(
+            spanning_all, observed
+        ) >= CAPSULE_END_RESIDUAL * _residual_m(fitted, observed):
             return fitted.numpy()
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     targets = np.linspace(0.0, length * (n_points - 1) / links, n_points)
     placed = np.stack([np.interp(targets, arc, points[:, axis]) for axis in range(3)], axis=1)
     return _chain(placed, link_length_m)
+
+
+def _residual_m(fitted: torch.Tensor, observed: torch.Tensor) -> float:
+    """RMS per axis [m] of what ``fitted`` leaves of ``observed``, both ``(L, 3)`` [m]."""
+    return float((fitted - observed).square().mean().sqrt())
 
 
 def _fits_its_noise(fitted: torch.Tensor, observed: torch.Tensor, link_length_m: float) -> bool:
@@ -89,8 +105,7 @@ def _fits_its_noise(fitted: torch.Tensor, observed: torch.Tensor, link_length_m:
     links = torch.linalg.vector_norm(fitted.diff(dim=0), dim=-1)
     if float((links - link_length_m).abs().max()) > 1e-6:
         return False
-    residual = float((fitted - observed).square().mean().sqrt())
-    return residual <= CHAIN_FIT_RESIDUAL * float(noise_estimate_m(observed)) + 1e-9
+    return _residual_m(fitted, observed) <= CHAIN_FIT_RESIDUAL * float(noise_estimate_m(observed)) + 1e-9
 
 
 def _links_spanned(length_m: float, n_points: int, link_length_m: float, tolerance: float) -> int:

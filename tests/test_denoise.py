@@ -83,6 +83,38 @@ def test_the_chain_fit_reaches_the_minimum_of_its_objective(ropes, monkeypatch):
     assert 1e3 * float((fitted - converged).norm(dim=-1).max()) < 0.2  # measured 0.15 mm
 
 
+def test_a_gauss_newton_step_is_the_one_the_dense_jacobian_gives(monkeypatch):
+    """The structured normal equations against autograd: one step from a start chain equals
+    the least-squares step of the full residual (points and bends) in the links' tangent planes."""
+    generator = torch.Generator().manual_seed(5)
+    n, lam = 8, torch.tensor([0.7, 3.0], dtype=torch.float64)
+    bends = torch.cumsum(0.3 * torch.randn(2, n - 1, generator=generator, dtype=torch.float64), dim=1)
+    links = torch.stack([bends.cos(), bends.sin(), 0.2 * torch.ones_like(bends)], dim=-1)
+    start = torch.cat(
+        [torch.zeros(2, 1, 3, dtype=torch.float64), torch.nn.functional.normalize(links, dim=-1).cumsum(1)], 1
+    )
+    observed = start + 0.2 * torch.randn(2, n, 3, generator=generator, dtype=torch.float64)
+    monkeypatch.setattr(denoise, "CHAIN_ITERATIONS", 1)
+    stepped = denoise._gauss_newton_chains(observed, start, lam)
+    for b in range(2):
+        first = torch.nn.functional.normalize(start[b].diff(dim=0), dim=-1)  # (L-1, 3)
+        planes = torch.linalg.svd(first[:, None, :], full_matrices=True).Vh[:, 1:, :]  # (L-1, 2, 3), ⟂ each link
+
+        def chain(theta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            turned = torch.nn.functional.normalize(first + (theta[3:].reshape(n - 1, 1, 2) @ planes)[:, 0], dim=-1)
+            origin = start[b, 0] + theta[:3]
+            return torch.cat([origin[None], origin[None] + turned.cumsum(0)]), turned
+
+        def residual(theta: torch.Tensor) -> torch.Tensor:
+            points, turned = chain(theta)
+            return torch.cat([(points - observed[b]).flatten(), lam[b].sqrt() * turned.diff(dim=0).flatten()])
+
+        zero = torch.zeros(3 + 2 * (n - 1), dtype=torch.float64)
+        jacobian = torch.autograd.functional.jacobian(residual, zero)
+        step = torch.linalg.lstsq(jacobian, -residual(zero)[:, None]).solution[:, 0]
+        torch.testing.assert_close(stepped[b], chain(step)[0], rtol=0.0, atol=1e-10)
+
+
 def test_batches_smooth_each_rope_on_its_own(ropes):
     mixed = torch.stack([ropes[0], _noisy(ropes[1:2], 2.0)[0], _noisy(ropes[2:3], 5.0, seed=1)[0]])
     for smooth in (smooth_ropes, lambda points: fit_chains(points, 0.01)):
@@ -116,7 +148,7 @@ def test_the_models_own_points_are_fitted_point_for_point_and_other_spacings_are
     """70 noisy points one link apart are the model's points: resampled, they get the model
     input's chain fit. 70 points spaced from 0.5 to 1.5 link lengths would be put tens of mm off
     by that fit; the residual check sends them through the arc-length resampling instead."""
-    noisy = _noisy(ropes[:4], 5.0).numpy()
+    noisy = _noisy(ropes[:4], 2.0).numpy()
     for rope in noisy:
         np.testing.assert_array_equal(resample_rope(rope, 70, 0.01), fit_chains(torch.from_numpy(rope), 0.01).numpy())
     along = np.concatenate([[0.0], np.cumsum(np.linspace(0.5, 1.5, 69))])
@@ -140,3 +172,20 @@ def test_seventy_clean_points_at_another_spacing_become_a_chain_of_the_models_li
     links = np.linalg.norm(np.diff(resampled, axis=0), axis=1)
     np.testing.assert_allclose(links, 0.01, rtol=1e-9)
     assert not np.allclose(resampled, stretched, atol=1e-3)
+
+
+def test_seventy_noisy_points_that_include_the_far_capsule_end_are_resampled_not_squeezed(ropes):
+    """A tracker's 70 points spanning 70 links: fitted point for point, the 70 links would be
+    squeezed into 69; they go through the arc-length resampling, which drops the last link."""
+    rng = np.random.default_rng(4)
+    for clean in ropes[:4].numpy():
+        whole = np.concatenate([clean, clean[-1:] + (clean[-1:] - clean[-2:-1])])  # 71 points, 70 links
+        along = np.linspace(0.0, 70.0, 70)
+        seen = np.stack([np.interp(along, np.arange(71), whole[:, axis]) for axis in range(3)], axis=1)
+        seen += 1e-3 * rng.standard_normal(seen.shape)
+        resampled = torch.from_numpy(resample_rope(seen, 70, 0.01))[None]
+        squeezed = fit_chains(torch.from_numpy(seen), 0.01)[None]
+        truth = torch.from_numpy(clean)[None]
+        assert _rmse_mm(resampled, truth) < 0.7 * _rmse_mm(
+            squeezed, truth
+        )  # about 1.7 against 4.2 mm on held-out ropes

@@ -15,7 +15,7 @@ spec, or the slice START:STOP of it (in trajectory order); repeatable. Two uses:
   val --take test --as own``): the same trajectories stay in the same splits when it finishes.
 
 The source directory, its spec, the picks and the original trajectory numbers are recorded under
-the new manifest's ``subset``; the other splits are empty::
+the new manifest's ``subset``; with ``--as test`` or ``val`` the other splits are empty::
 
     .venv/bin/python tools/subset_dataset.py data/ds2000 data/ds2000_test_so_far --take test
     ropedreamer evaluate --data data/ds2000_test_so_far --split test ...
@@ -74,9 +74,8 @@ def main() -> None:
     subset = {"source": str(args.source), "source_spec": spec, "take": args.take, "trajectories": original}
     manifest = manifest_io.finalize(args.out, own_spec, 1, source["rope"], extra={"subset": subset})
     if args.role == "own":
-        manifest["split"] = {
-            name: [k for k, index in enumerate(original) if index in set(split[name])] for name in split
-        }
+        members = {name: set(indices) for name, indices in split.items()}
+        manifest["split"] = {name: [k for k, index in enumerate(original) if index in members[name]] for name in split}
     else:
         manifest["split"] = {"train": [], "val": [], "test": [], args.role: list(range(n))}
     manifest_io.write_manifest(args.out, manifest)

@@ -54,7 +54,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--no-denoise",
         action="store_true",
-        help="feed the models noisy ropes unsmoothed (to measure what the input smoothing gains)",
+        help="feed the models noisy ropes as they are, without the chain fit (to measure what it gains)",
     )
     p.set_defaults(func=run)
 

@@ -100,7 +100,8 @@ def evaluate(
     ``reversed_`` every rope is numbered from its other end first (:func:`reverse_chain`): the
     same rollouts, to check that forecasts do not depend on which end a rope's point 0 is.
     ``noise_mm``: sensor noise levels [mm] for the noise table (module docstring); ``denoise``
-    False feeds the models the noisy ropes unsmoothed (:class:`ModelIO`), to measure the smoothing.
+    False feeds the models the noisy ropes as they are, without the chain fit (:class:`ModelIO`), to
+    measure what it gains.
     ``samples`` n > 0: the stochastic models also forecast n samples per rollout from their prior,
     and the report's ``uncertainty`` record measures their calibration
     (:mod:`ropedreamer_core.evaluation.calibration`; ``reliability_<run>.png``, and
@@ -330,7 +331,7 @@ def markdown_table(report: dict) -> str:
     lines += uncertainty_table(report)
     noisy = [(name, m["noise"]) for name, m in report["models"].items() if m.get("noise")]
     if noisy:
-        smoothing = "smoothed by the model input" if report.get("denoise", True) else "fed unsmoothed"
+        smoothing = "chain-fitted by the model input" if report.get("denoise", True) else "fed as they are"
         lines += [
             "",
             f"Sensor noise on the warm-up ropes (σ per axis, {smoothing}); the ratio to the same model's clean RMSE:",

@@ -82,6 +82,8 @@ class ModelIO:
             raise ValueError(
                 f"the model is for ropes of {self.config.n_segments} points, got points of shape {tuple(points.shape)}"
             )
+        if not bool(torch.isfinite(points).all()):
+            raise ValueError("rope points hold NaN or inf")
         return points
 
     def frame(self, first_points: torch.Tensor) -> WindowFrame:
@@ -106,7 +108,7 @@ class ModelIO:
     def encode(self, points, actions) -> tuple[torch.Tensor, torch.Tensor, WindowFrame]:
         """Windows ``points (B, W, L, 3)`` and ``actions (B, W-1, 3)`` as the model sees them:
         ``states (B, W, D)``, ``actions (B, W-1, 3)`` and the frame of each window (noisy ropes
-        smoothed first)."""
+        fitted by exact chains first)."""
         points = self.check_points(points)
         if self.denoise:
             points = fit_chains(points, self.config.link_length_m)
