@@ -82,11 +82,10 @@ def resample_rope(
     links = _links_spanned(length, n_points, link_length_m, length_tolerance)
     if len(observed) == n_points:  # the model's points with noise, or points spaced otherwise
         fitted = fit_chains(observed, link_length_m)
-        spanning_all = fit_chains(observed, link_length_m * n_points / (n_points - 1))  # with the far capsule end
-        if _fits_its_noise(fitted, observed, link_length_m) and _residual_m(
-            spanning_all, observed
-        ) >= CAPSULE_END_RESIDUAL * _residual_m(fitted, observed):
-            return fitted.numpy()
+        if _fits_its_noise(fitted, observed, link_length_m):
+            spanning_all = fit_chains(observed, link_length_m * n_points / (n_points - 1))  # with the far capsule end
+            if _residual_m(spanning_all, observed) >= CAPSULE_END_RESIDUAL * _residual_m(fitted, observed):
+                return fitted.numpy()
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     targets = np.linspace(0.0, length * (n_points - 1) / links, n_points)
     placed = np.stack([np.interp(targets, arc, points[:, axis]) for axis in range(3)], axis=1)
