@@ -58,3 +58,17 @@ def test_own_keeps_each_trajectory_in_the_split_the_source_gives_it(tiny_dataset
     assert len(subset.split("val")) == len(source.split("val")) and len(subset.split("test")) == len(
         source.split("test")
     )
+
+
+def test_a_randomised_sources_physics_draws_come_along(tmp_path):
+    from ropedreamer_core.data.generate import GenerationSpec, generate_dataset
+    from ropedreamer_core.sim import RopeSceneConfig
+
+    generate_dataset(GenerationSpec(6, 2, seed=3, randomize=True, scene=RopeSceneConfig(n_segments=10)), tmp_path / "r")
+    source = load_dataset(tmp_path / "r")
+    done = _subset(tmp_path / "r", tmp_path / "sub", "train:1:3")
+    assert done.returncode == 0, done.stderr
+    subset = load_dataset(tmp_path / "sub")
+    draws = {entry.pop("trajectory"): entry for entry in source.manifest["physics"]}
+    kept = [{k: v for k, v in entry.items() if k != "trajectory"} for entry in subset.manifest["physics"]]
+    assert kept == [draws[index] for index in subset.manifest["subset"]["trajectories"]]

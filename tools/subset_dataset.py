@@ -24,11 +24,13 @@ the new manifest's ``subset``; with ``--as test`` or ``val`` the other splits ar
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
 
 from ropedreamer_core.data import manifest as manifest_io
+from ropedreamer_core.data.subset import write_subset
 
 
 def picked(split: dict[str, list[int]], take: str) -> list[int]:
@@ -57,28 +59,37 @@ def main() -> None:
     spec = source["spec"]
     split = manifest_io.split_indices(int(spec["n_trajectories"]), int(spec.get("seed", 0)))
     wanted = sorted({index for take in args.take for index in picked(split, take)})
-    states, actions, original = [], [], []
+    states, actions, original, physics = [], [], [], []
     for path in sorted(args.source.glob("shard_*[0-9].npz")):
         shard = manifest_io.read_shard(path)
+        draws = json.loads(str(shard["physics"])) if "physics" in shard else None
         for row, index in enumerate(shard["indices"]):
             if int(index) in wanted:
                 states.append(shard["states"][row])
                 actions.append(shard["actions"][row])
                 original.append(int(index))
+                if draws is not None:
+                    physics.append(draws[row])
     if not original:
         raise SystemExit(f"{args.source} has no finished trajectories of {', '.join(args.take)} yet")
-    own_spec = {"subset_of": str(args.source), "take": args.take}
-    manifest_io.prepare_directory(args.out, own_spec, source["rope"])
-    n = len(original)
-    manifest_io.write_shard(args.out / manifest_io.shard_name(0), np.arange(n), np.stack(states), np.stack(actions), [])
-    subset = {"source": str(args.source), "source_spec": spec, "take": args.take, "trajectories": original}
-    manifest = manifest_io.finalize(args.out, own_spec, 1, source["rope"], extra={"subset": subset})
     if args.role == "own":
         members = {name: set(indices) for name, indices in split.items()}
-        manifest["split"] = {name: [k for k, index in enumerate(original) if index in members[name]] for name in split}
+        positions = {name: [k for k, index in enumerate(original) if index in members[name]] for name in split}
     else:
-        manifest["split"] = {"train": [], "val": [], "test": [], args.role: list(range(n))}
-    manifest_io.write_manifest(args.out, manifest)
+        positions = {"train": [], "val": [], "test": [], args.role: list(range(len(original)))}
+    write_subset(
+        args.out,
+        source["rope"],
+        str(args.source),
+        spec,
+        args.take,
+        original,
+        np.stack(states),
+        np.stack(actions),
+        positions,
+        physics=physics or None,
+    )
+    n = len(original)
     print(f"{n} of the {len(wanted)} trajectories of {', '.join(args.take)} in {args.source} written to {args.out}")
 
 
