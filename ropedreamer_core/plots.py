@@ -46,10 +46,13 @@ def plot_rope_states(states: Sequence[np.ndarray], titles: Sequence[str], path: 
 
 
 def plot_training_curves(history: Sequence[dict], path: str | os.PathLike, title: str = "") -> None:
-    """Training and validation loss (and their recon / pred / KL parts) per epoch, log scale."""
+    """Training and validation loss (and their recon / pred / KL parts) per epoch, log scale;
+    for runs that select on forecasts (``val_forecast_mm``) a third panel of the validation
+    open-loop RMSE [mm], and the best epoch is the one it picked."""
     plt = _pyplot()
     epochs = [row["epoch"] for row in history]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    forecasts = "val_forecast_mm" in history[0]
+    fig, axes = plt.subplots(1, 3 if forecasts else 2, figsize=(16 if forecasts else 11, 4))
     for split, style in (("train", "-"), ("val", "--")):
         axes[0].plot(epochs, [row[f"{split}_loss"] for row in history], style, color="k", label=f"{split} loss")
         for part, color in (("recon", "tab:blue"), ("pred", "tab:red"), ("kl", "tab:green")):
@@ -57,10 +60,15 @@ def plot_training_curves(history: Sequence[dict], path: str | os.PathLike, title
                 axes[1].plot(
                     epochs, [row[f"{split}_{part}"] for row in history], style, color=color, label=f"{split} {part}"
                 )
-    best = min(history, key=lambda row: row["val_loss"])
-    axes[0].plot(
-        best["epoch"], best["val_loss"], "o", mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})"
-    )
+    best = min(history, key=lambda row: row["val_forecast_mm" if forecasts else "val_loss"])
+    marker = dict(mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})")
+    axes[0].plot(best["epoch"], best["val_loss"], "o", **marker)
+    if forecasts:
+        axes[2].plot(
+            epochs, [row["val_forecast_mm"] for row in history], "--", color="tab:purple", label="val forecast"
+        )
+        axes[2].plot(best["epoch"], best["val_forecast_mm"], "o", **marker)
+        axes[2].set_ylabel("open-loop RMSE, mean over steps [mm]")
     for ax in axes:
         ax.set_yscale("log")
         ax.set_xlabel("epoch")

@@ -64,3 +64,17 @@ def test_link_error_is_the_mean_deviation_from_the_link_length_in_mm():
     np.testing.assert_allclose(
         link_error_mm(np.stack([straight, stretched, squeezed]), 0.01), [0.0, 1.0, 2.0 / 3.0], atol=1e-9
     )
+
+
+def test_mean_forecast_rmse_covers_the_steps_short_trajectories_hold():
+    from ropedreamer_core.evaluation.open_loop import mean_forecast_rmse_mm
+
+    n, steps = 2, 21  # 20 actions: 16 forecast steps after the warm-up, one rollout each
+    index = np.arange(steps, dtype=np.float64)
+    states = np.broadcast_to(index[None, :, None, None], (n, steps, 4, 3)).copy()
+    actions = np.zeros((n, steps - 1, 3))
+    actions[:, :, 1] = index[:-1]
+    # the echo is one unit behind the truth on every axis of every point: sqrt(3) m
+    assert mean_forecast_rmse_mm(IndexEcho(), states, actions) == pytest.approx(1e3 * np.sqrt(3))
+    with pytest.raises(ValueError, match="leave no step to forecast after 5 warm-up states"):
+        mean_forecast_rmse_mm(IndexEcho(), states[:, :5], actions[:, :4])

@@ -361,3 +361,22 @@ def test_noise_augmented_training_is_deterministic_and_refused_for_one_step_mode
     assert runs[0] == runs[1] != plain["history"][0]["train_loss"]
     with pytest.raises(ValueError, match="observation_noise_mm: ganet-tiny has no loss on clean targets"):
         train(tiny_dataset_dir, tmp_path / "ganet", dataclasses.replace(noisy, model="ganet-tiny", window=10))
+
+
+def test_selecting_on_forecasts_keeps_the_epoch_with_the_best_validation_open_loop_rmse(tiny_dataset_dir, tmp_path):
+    from ropedreamer_core.data.dataset import load_dataset
+    from ropedreamer_core.evaluation.open_loop import mean_forecast_rmse_mm
+    from ropedreamer_core.models.forecaster import Forecaster
+
+    config = dataclasses.replace(TINY, epochs=4, select_on="forecast")
+    record = train(tiny_dataset_dir, tmp_path / "run", config)
+    forecasts = [row["val_forecast_mm"] for row in record["history"]]
+    assert len(set(forecasts)) == 4  # one figure per epoch, and they differ
+    best = load_checkpoint(tmp_path / "run" / "best.pt")
+    assert best.training["epoch"] == 1 + forecasts.index(min(forecasts)) and record["best_val"] == min(forecasts)
+    states, actions = load_dataset(tiny_dataset_dir).subset("val")
+    assert mean_forecast_rmse_mm(Forecaster(best.model, best.io), states, actions) == pytest.approx(min(forecasts))
+    assert [row["val_loss"] for row in record["history"]] == [
+        row["val_loss"]
+        for row in train(tiny_dataset_dir, tmp_path / "by_loss", dataclasses.replace(TINY, epochs=4))["history"]
+    ]  # selecting differently trains the same weights

@@ -25,8 +25,7 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> None:
     from ropedreamer_core.data.dataset import load_dataset
     from ropedreamer_core.evaluation.calibration import REPORTED_QUANTILES, REPORTED_STEPS, fit_calibration
-    from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, rollout_starts
-    from ropedreamer_core.evaluation.report import ROLLOUT_STRIDE
+    from ropedreamer_core.evaluation.open_loop import HORIZON, ROLLOUT_STRIDE, WARMUP, rollout_starts
     from ropedreamer_core.models.checkpoint import load_checkpoint, with_calibration
     from ropedreamer_core.pretrained import default_checkpoint
 

@@ -3,16 +3,19 @@
 A rollout takes ``warmup`` ground-truth states s_k..s_{k+w-1} with the actions between them, then
 forecasts s_{k+w}..s_{k+w+H-1} from the actions u_{k+w-1}..u_{k+w+H-2} alone. With the defaults
 (w = 5, H = 50) a rollout spans 55 states; a 100-action trajectory holds rollouts starting at
-k = 0 and, with ``stride``, at later offsets.
+k = 0 and, with ``stride``, at later offsets (``ROLLOUT_STRIDE``: k = 0, 23 and 46, as
+``evaluate`` scores them).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ropedreamer_core.evaluation.metrics import rmse_mm
 from ropedreamer_core.models.forecaster import Forecaster
 
 WARMUP, HORIZON = 5, 50
+ROLLOUT_STRIDE = 23
 
 
 def rollout_starts(
@@ -70,3 +73,18 @@ def reconstructions(
         rebuilt.append(forecaster.reconstruct(states[t, observed], actions[t, observed[:, :-1]])[:, -1].cpu().numpy())
         observed_last.append(states[t[:, 0], observed[:, -1]])
     return np.concatenate(rebuilt), np.concatenate(observed_last)
+
+
+def mean_forecast_rmse_mm(forecaster: Forecaster, states: np.ndarray, actions: np.ndarray) -> float:
+    """RMSE [mm] of the open-loop forecasts of ``states (N, T+1, L, 3)`` and ``actions (N, T, 3)``,
+    averaged over every rollout (``ROLLOUT_STRIDE`` apart) and every step of the horizon: 50
+    steps, or as many as trajectories shorter than 55 states hold after the warm-up. What
+    ``train --select-on forecast`` picks epochs by."""
+    horizon = min(HORIZON, states.shape[1] - WARMUP)
+    if horizon < 1:
+        raise ValueError(
+            f"trajectories of {states.shape[1]} states leave no step to forecast after {WARMUP} warm-up states"
+        )
+    starts = rollout_starts(len(states), states.shape[1], WARMUP, horizon, ROLLOUT_STRIDE)
+    predicted, truth = open_loop_forecasts(forecaster, states, actions, starts, horizon=horizon)
+    return float(rmse_mm(predicted, truth).mean())

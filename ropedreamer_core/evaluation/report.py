@@ -32,7 +32,14 @@ from ropedreamer_core.evaluation.metrics import (
     rmse_mm,
     topology_matches,
 )
-from ropedreamer_core.evaluation.open_loop import HORIZON, WARMUP, open_loop_forecasts, reconstructions, rollout_starts
+from ropedreamer_core.evaluation.open_loop import (
+    HORIZON,
+    ROLLOUT_STRIDE,
+    WARMUP,
+    open_loop_forecasts,
+    reconstructions,
+    rollout_starts,
+)
 from ropedreamer_core.evaluation.physics import physics_forecasts, scene_of
 from ropedreamer_core.models.bench import median_seconds
 from ropedreamer_core.models.checkpoint import load_checkpoint
@@ -46,7 +53,6 @@ CROSSING_STEPS = (10, 50)
 """Steps of the table's topology accuracy on the forecasts whose true state has a crossing."""
 NO_CHANGE = "no change (last observed state)"
 PHYSICS = "physics (re-simulated from the last observed state)"
-ROLLOUT_STRIDE = 23
 """Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
 NOISE_SEED = 0
 NOISE_STEPS = (1, 10, 50)

@@ -3,7 +3,8 @@
 Under ``torchrun`` with ``distributed=True`` the same loop runs data-parallel
 (:mod:`ropedreamer_core.training.distributed`); the checkpoints, metrics and resume are the same.
 
-A run directory holds ``best.pt`` (best validation loss so far), ``last.pt`` (the end of the
+A run directory holds ``best.pt`` (best validation loss so far, or with ``select_on="forecast"``
+best validation open-loop RMSE), ``last.pt`` (the end of the
 latest epoch, with optimizer state, to resume from), ``metrics.csv`` (one row per epoch) and
 ``loss_curves.png``.
 Running the same command on the same directory resumes after a kill; every epoch draws its
@@ -29,6 +30,7 @@ from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
+from ropedreamer_core.evaluation.open_loop import mean_forecast_rmse_mm
 from ropedreamer_core.models.base import ModelConfig
 from ropedreamer_core.models.checkpoint import (
     Checkpoint,
@@ -37,6 +39,7 @@ from ropedreamer_core.models.checkpoint import (
     read_checkpoint_dict,
     save_checkpoint,
 )
+from ropedreamer_core.models.forecaster import Forecaster
 from ropedreamer_core.models.frames import FRAMES, mirror_y, reverse_chain
 from ropedreamer_core.models.io import ModelIO
 from ropedreamer_core.models.registry import MODEL_NAMES, build_model, model_config
@@ -79,6 +82,13 @@ class TrainConfig:
         24, "states per training window (the pred loss rolls out pred_horizon steps inside it)", low=1
     )
     patience: int = setting(10, "early stopping after this many epochs without gain", low=1)
+    select_on: str = setting(
+        "loss",
+        "what picks best.pt and counts as a gain for early stopping: loss (the validation loss, the paper's) or "
+        "forecast (the validation split's open-loop RMSE [mm], 5 warm-up states and up to 50 steps, mean over "
+        "steps: what evaluate scores)",
+        choices=("loss", "forecast"),
+    )
     seed: int = setting(0, "seed of the windows, noise and initial weights")
     max_batches_per_epoch: int = setting(
         0, "cap on batches per epoch (0: all windows of the training split)", low=0, flag="max-batches"
@@ -464,6 +474,10 @@ def _train(
         count = sums.pop("windows")
         seconds = time.perf_counter() - start
         val = validation_loss(model, io, val_split, config.window, config.batch_size, ranks)
+        if config.select_on == "forecast":  # every rank forecasts the whole split: the same figure
+            val["forecast_mm"] = mean_forecast_rmse_mm(
+                Forecaster(model, io), val_split.points.cpu().numpy(), val_split.actions.cpu().numpy()
+            )
         row = {
             "epoch": epoch + 1,
             **{f"train_{k}": v / count for k, v in sums.items()},
@@ -472,9 +486,10 @@ def _train(
         row.update(seconds=seconds, windows_per_s=count / seconds, epoch_seconds=time.perf_counter() - start)
         state["history"].append(row)
         state["epoch"] = epoch + 1
-        improved = val["loss"] < state["best_val"]
+        criterion = val["forecast_mm" if config.select_on == "forecast" else "loss"]
+        improved = criterion < state["best_val"]
         if improved:
-            state["best_val"], state["bad_epochs"] = val["loss"], 0
+            state["best_val"], state["bad_epochs"] = criterion, 0
         else:
             state["bad_epochs"] += 1
         if state["bad_epochs"] >= config.patience:
@@ -492,7 +507,10 @@ def _train(
             save_checkpoint(
                 out / LAST, config.model, model, io, data_record, {**training, "optimizer": optimizer.state_dict()}
             )
-            log.info("epoch %d: train %.4g val %.4g (%.1f s)", epoch + 1, row["train_loss"], val["loss"], seconds)
+            forecast = f", val forecast {val['forecast_mm']:.2f} mm" if "forecast_mm" in val else ""
+            log.info(
+                "epoch %d: train %.4g val %.4g%s (%.1f s)", epoch + 1, row["train_loss"], val["loss"], forecast, seconds
+            )
         if state["finished"]:
             break
     if state["history"] and ranks.is_main:
