@@ -46,6 +46,7 @@ def test_a_randomised_split_keeps_each_trajectorys_physics_draw(tmp_path):
     original = alone.manifest["subset"]["trajectories"]
     assert original == whole.split("test").tolist() and alone.manifest["subset"]["source_spec"]["randomize"]
     assert np.array_equal(alone.states, whole.states[original])
+    assert [entry["trajectory"] for entry in alone.manifest["physics"]] == list(range(len(original)))
     draws = {entry["trajectory"]: entry for entry in whole.manifest["physics"]}
     for position, index in enumerate(original):
         expected = {k: v for k, v in draws[index].items() if k != "trajectory"}

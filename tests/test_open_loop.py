@@ -66,15 +66,29 @@ def test_link_error_is_the_mean_deviation_from_the_link_length_in_mm():
     )
 
 
-def test_mean_forecast_rmse_covers_the_steps_short_trajectories_hold():
-    from ropedreamer_core.evaluation.open_loop import mean_forecast_rmse_mm
+class LaggingEcho(IndexEcho):
+    """The echo, falling one more unit behind the truth (index) with every forecast step."""
 
-    n, steps = 2, 21  # 20 actions: 16 forecast steps after the warm-up, one rollout each
+    def forecast(self, latent, plan):
+        echo = super().forecast(latent, plan)
+        return echo - torch.arange(plan.shape[1], dtype=echo.dtype)[None, :, None, None]
+
+
+def _index_data(n: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
     index = np.arange(steps, dtype=np.float64)
     states = np.broadcast_to(index[None, :, None, None], (n, steps, 4, 3)).copy()
     actions = np.zeros((n, steps - 1, 3))
     actions[:, :, 1] = index[:-1]
-    # the echo is one unit behind the truth on every axis of every point: sqrt(3) m
-    assert mean_forecast_rmse_mm(IndexEcho(), states, actions) == pytest.approx(1e3 * np.sqrt(3))
+    return states, actions
+
+
+def test_mean_forecast_rmse_averages_every_rollout_and_step_and_shortens_the_horizon_to_the_data():
+    from ropedreamer_core.evaluation.open_loop import mean_forecast_rmse_mm
+
+    # step h (1-based) is h units behind on each axis: RMSE sqrt(3) h m, so the mean says which steps count
+    states, actions = _index_data(2, 101)  # 3 rollouts each, 50 steps
+    assert mean_forecast_rmse_mm(LaggingEcho(), states, actions) == pytest.approx(1e3 * np.sqrt(3) * 25.5)
+    states, actions = _index_data(2, 21)  # 20 actions: 16 steps after the warm-up, one rollout each
+    assert mean_forecast_rmse_mm(LaggingEcho(), states, actions) == pytest.approx(1e3 * np.sqrt(3) * 8.5)
     with pytest.raises(ValueError, match="leave no step to forecast after 5 warm-up states"):
-        mean_forecast_rmse_mm(IndexEcho(), states[:, :5], actions[:, :4])
+        mean_forecast_rmse_mm(LaggingEcho(), states[:, :5], actions[:, :4])

@@ -69,6 +69,7 @@ def test_a_randomised_sources_physics_draws_come_along(tmp_path):
     done = _subset(tmp_path / "r", tmp_path / "sub", "train:1:3")
     assert done.returncode == 0, done.stderr
     subset = load_dataset(tmp_path / "sub")
+    assert [entry["trajectory"] for entry in subset.manifest["physics"]] == [0, 1]  # the subset's own numbers
     draws = {entry.pop("trajectory"): entry for entry in source.manifest["physics"]}
     kept = [{k: v for k, v in entry.items() if k != "trajectory"} for entry in subset.manifest["physics"]]
     assert kept == [draws[index] for index in subset.manifest["subset"]["trajectories"]]

@@ -146,6 +146,12 @@ def test_cli_train_writes_a_run(tiny_dataset_dir, tmp_path, capsys):
     assert {p.name for p in out.iterdir()} >= {"best.pt", "last.pt", "metrics.csv", "loss_curves.png"}
     assert main(args + ["--window", "500"]) == 1
     assert "longer than the trajectories (21 states)" in capsys.readouterr().err
+    picked = ["--epochs", "2", "--select-on", "forecast", "--out", str(tmp_path / "by_forecast")]
+    assert main(args + ["--window", "12", "--batch-size", "2", "--pred-horizon", "4", *picked]) == 0
+    history = metrics_rows(tmp_path / "by_forecast")
+    best = min(history, key=lambda row: float(row["val_forecast_mm"]))
+    said = f"best validation forecast {float(best['val_forecast_mm']):.2f} mm at epoch {best['epoch']} (best.pt)"
+    assert said in capsys.readouterr().out
 
 
 @pytest.mark.slow
@@ -376,6 +382,12 @@ def test_selecting_on_forecasts_keeps_the_epoch_with_the_best_validation_open_lo
     assert best.training["epoch"] == 1 + forecasts.index(min(forecasts)) and record["best_val"] == min(forecasts)
     states, actions = load_dataset(tiny_dataset_dir).subset("val")
     assert mean_forecast_rmse_mm(Forecaster(best.model, best.io), states, actions) == pytest.approx(min(forecasts))
+    killed = train(tiny_dataset_dir, tmp_path / "resumed", dataclasses.replace(config, epochs=2))
+    resumed = train(tiny_dataset_dir, tmp_path / "resumed", config)  # the best so far is in millimetres too
+    assert killed["epoch"] == 2 and [row["val_forecast_mm"] for row in resumed["history"]] == forecasts
+    assert load_checkpoint(tmp_path / "resumed" / "best.pt").training["epoch"] == best.training["epoch"]
+    with pytest.raises(ValueError, match=r"other settings \(select_on\)"):
+        train(tiny_dataset_dir, tmp_path / "resumed", dataclasses.replace(config, select_on="loss", epochs=5))
     assert [row["val_loss"] for row in record["history"]] == [
         row["val_loss"]
         for row in train(tiny_dataset_dir, tmp_path / "by_loss", dataclasses.replace(TINY, epochs=4))["history"]

@@ -59,9 +59,10 @@ def main() -> None:
     spec = source["spec"]
     split = manifest_io.split_indices(int(spec["n_trajectories"]), int(spec.get("seed", 0)))
     wanted = sorted({index for take in args.take for index in picked(split, take)})
-    states, actions, original, physics = [], [], [], []
+    states, actions, original, physics, discarded = [], [], [], [], []
     for path in sorted(args.source.glob("shard_*[0-9].npz")):
         shard = manifest_io.read_shard(path)
+        discarded += [entry for entry in json.loads(str(shard["discarded"])) if entry["trajectory"] in wanted]
         draws = json.loads(str(shard["physics"])) if "physics" in shard else None
         for row, index in enumerate(shard["indices"]):
             if int(index) in wanted:
@@ -87,6 +88,7 @@ def main() -> None:
         np.stack(states),
         np.stack(actions),
         positions,
+        discarded=discarded,
         physics=physics or None,
     )
     n = len(original)

@@ -48,8 +48,14 @@ def run(args: argparse.Namespace) -> None:
     bar.close()
     history = record["history"]
     if history and int(os.environ.get("RANK", "0")) == 0:
-        best = min(history, key=lambda row: row["val_loss"])
+        forecasts = record["config"]["select_on"] == "forecast"
+        best = min(history, key=lambda row: row["val_forecast_mm" if forecasts else "val_loss"])
+        figure = (
+            f"best validation forecast {best['val_forecast_mm']:.2f} mm"
+            if forecasts
+            else f"best validation loss {best['val_loss']:.4g}"
+        )
         print(
-            f"{args.out}: {record['finished'] or 'stopped'}; best validation loss {best['val_loss']:.4g} at epoch "
-            f"{best['epoch']} (best.pt), {sum(r['seconds'] for r in history):.0f} s training, metrics in metrics.csv"
+            f"{args.out}: {record['finished'] or 'stopped'}; {figure} at epoch {best['epoch']} (best.pt), "
+            f"{sum(r['seconds'] for r in history):.0f} s training, metrics in metrics.csv"
         )

@@ -25,12 +25,17 @@ def write_subset(
     physics: list[dict] | None = None,
 ) -> dict:
     """Write ``states (n, T+1, L, 3)`` [m] and ``actions (n, T, 3)`` of source trajectories
-        ``original`` (n numbers) to ``out`` as one dataset; ``split`` holds positions 0..n-1 (not
-        source numbers) per split name; ``physics``: each trajectory's physics draw (randomised sources),
-    recorded under the manifest's ``physics`` by position. Returns the manifest."""
+    ``original`` (n numbers) to ``out`` as one dataset. The subset numbers its trajectories by
+    position 0..n-1: ``split`` (positions per split name) and ``physics`` (each trajectory's
+    physics draw, randomised sources only) use them; ``discarded`` (the picked trajectories'
+    unstable attempts) keeps the source's numbers, as ``subset["trajectories"]`` does. The
+    source's spec is part of the subset's own spec, so subsets of different sources never share
+    a manifest hash. Returns the manifest."""
     if len(original) != len(states) or len(states) != len(actions):
         raise ValueError(f"{len(original)} trajectory numbers for {len(states)} states and {len(actions)} actions")
-    own_spec = {"subset_of": source, "take": picks}
+    if physics is not None and len(physics) != len(original):
+        raise ValueError(f"{len(physics)} physics draws for {len(original)} trajectories")
+    own_spec = {"subset_of": source, "source_spec": source_spec, "take": picks}
     manifest_io.prepare_directory(out, own_spec, rope)
     manifest_io.write_shard(
         out / manifest_io.shard_name(0), np.arange(len(original)), states, actions, discarded or [], physics

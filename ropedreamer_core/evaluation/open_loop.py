@@ -3,8 +3,7 @@
 A rollout takes ``warmup`` ground-truth states s_k..s_{k+w-1} with the actions between them, then
 forecasts s_{k+w}..s_{k+w+H-1} from the actions u_{k+w-1}..u_{k+w+H-2} alone. With the defaults
 (w = 5, H = 50) a rollout spans 55 states; a 100-action trajectory holds rollouts starting at
-k = 0 and, with ``stride``, at later offsets (``ROLLOUT_STRIDE``: k = 0, 23 and 46, as
-``evaluate`` scores them).
+k = 0 and, with ``stride``, at later offsets (``ROLLOUT_STRIDE``, as ``evaluate`` scores them).
 """
 
 from __future__ import annotations
@@ -16,6 +15,7 @@ from ropedreamer_core.models.forecaster import Forecaster
 
 WARMUP, HORIZON = 5, 50
 ROLLOUT_STRIDE = 23
+"""Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
 
 
 def rollout_starts(

@@ -53,7 +53,6 @@ CROSSING_STEPS = (10, 50)
 """Steps of the table's topology accuracy on the forecasts whose true state has a crossing."""
 NO_CHANGE = "no change (last observed state)"
 PHYSICS = "physics (re-simulated from the last observed state)"
-"""Offsets of the rollouts inside a 100-action trajectory: 0, 23, 46 (three rollouts each)."""
 NOISE_SEED = 0
 NOISE_STEPS = (1, 10, 50)
 """Steps of the noise table."""

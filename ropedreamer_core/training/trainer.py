@@ -30,7 +30,7 @@ from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from ropedreamer_core.data.dataset import RopeDataset, load_dataset
 from ropedreamer_core.data.manifest import manifest_hash
-from ropedreamer_core.evaluation.open_loop import mean_forecast_rmse_mm
+from ropedreamer_core.evaluation.open_loop import WARMUP, mean_forecast_rmse_mm
 from ropedreamer_core.models.base import ModelConfig
 from ropedreamer_core.models.checkpoint import (
     Checkpoint,
@@ -378,6 +378,8 @@ def _train(
             f"for pred_horizon {config.pred_horizon}"
         )
     train_split, val_split = Split.of(dataset, "train"), Split.of(dataset, "val")
+    if config.select_on == "forecast" and n_states <= WARMUP:
+        raise ValueError(f"select_on forecast: trajectories of {n_states} states leave no step after {WARMUP} warm-up")
     if config.train_trajectories:
         if config.train_trajectories > train_split.points.shape[0]:
             raise ValueError(
@@ -438,6 +440,7 @@ def _train(
         )
     )
     total, done = per_epoch * config.epochs, per_epoch * state["epoch"]
+    best_label = "val_mm" if config.select_on == "forecast" else "val"  # the progress bar's best so far
     for epoch in range(state["epoch"], config.epochs):
         rng = np.random.default_rng([config.seed, epoch])
         torch.manual_seed(int(rng.integers(2**62)) + ranks.rank)  # own sampling noise per rank
@@ -468,15 +471,17 @@ def _train(
             count += len(batch)
             if progress:
                 progress(
-                    done, total, {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", "val": f"{state['best_val']:.3g}"}
+                    done,
+                    total,
+                    {"epoch": epoch + 1, "loss": f"{parts['loss']:.3g}", best_label: f"{state['best_val']:.3g}"},
                 )
         sums = ranks.sum({**sums, "windows": count})
         count = sums.pop("windows")
         seconds = time.perf_counter() - start
         val = validation_loss(model, io, val_split, config.window, config.batch_size, ranks)
-        if config.select_on == "forecast":  # every rank forecasts the whole split: the same figure
-            val["forecast_mm"] = mean_forecast_rmse_mm(
-                Forecaster(model, io), val_split.points.cpu().numpy(), val_split.actions.cpu().numpy()
+        if config.select_on == "forecast":  # rank 0 forecasts the whole split and tells the others
+            val["forecast_mm"] = ranks.from_main(
+                mean_forecast_rmse_mm(Forecaster(model, io), *dataset.subset("val")) if ranks.is_main else None
             )
         row = {
             "epoch": epoch + 1,
