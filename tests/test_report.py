@@ -37,6 +37,18 @@ def write_checkpoint(path, data_dir, n_segments=10):
     )
 
 
+def test_paired_differences_take_their_standard_error_over_trajectories_not_rollouts():
+    from ropedreamer_core.evaluation.metrics import paired_difference_mm
+
+    reference = np.zeros((5, 2))
+    rmse = np.array([[1.0, 2.0], [3.0, 2.0], [2.0, 2.0], [5.0, 1.0], [7.0, 3.0]])
+    groups = np.array([4, 4, 4, 9, 9])  # trajectory means: [2, 2] and [6, 2]
+    mean, error = paired_difference_mm(rmse, reference, groups)
+    assert mean.tolist() == pytest.approx([18 / 5, 2.0])  # over rollouts
+    assert error.tolist() == pytest.approx([np.std([2, 6], ddof=1) / np.sqrt(2), 0.0])  # over trajectory means
+    assert np.isnan(paired_difference_mm(rmse[:3], reference[:3], groups[:3])[1]).all()
+
+
 def test_topology_matches_compare_gauss_codes_state_by_state():
     straight = np.column_stack([np.arange(7.0), np.zeros(7), np.zeros(7)])
     xy = [(0, 0), (2, 0), (3, 1), (2, 2), (1.5, 1), (1.5, -1), (4, -1)]
@@ -61,6 +73,9 @@ def test_evaluate_writes_a_report_for_every_checkpoint(long_dataset_dir, tmp_pat
     assert report["rollouts"] == 1 and report["horizon"] == 50
     a, b = report["models"]["rssm-tiny (a)"], report["models"]["rssm-tiny (b)"]
     assert a["rmse_mm_mean"] == b["rmse_mm_mean"]  # the same weights give the same forecasts
+    paired = report["paired"]
+    assert paired["against"] == "rssm-tiny (a)" and paired["trajectories"] == 1
+    assert paired["rows"]["rssm-tiny (b)"] == {"difference_mm": [0.0] * 4, "standard_error_mm": [None] * 4}
     # the one rollout, recomputed: the test trajectory's states 0-4 observed, 5-54 forecast
     states, actions = load_dataset(long_dataset_dir).subset("test")
     forecaster = load_checkpoint(tmp_path / "a" / "best.pt").forecaster()

@@ -8,6 +8,10 @@ all 50 steps) and figures into the report directory: ``rmse_per_step.png`` (ever
 figure 3), ``topology_per_step.png``, ``latency.png`` (log scale) and ``overlay_t20.png`` (one
 rollout with a loop at step 20: truth black, RopeDreamer red, GA-Net blue, IN-BiLSTM green).
 
+With several checkpoints, ``paired`` (and a table) gives each one's RMSE minus the first one's on
+the same rollouts, with a standard error over the trajectories they start in: which gaps between
+rows the rollouts resolve.
+
 With noise levels, each model also forecasts the same rollouts from warm-up ropes with Gaussian
 sensor noise (σ per axis, seeded by :data:`NOISE_SEED`; the truth stays clean), and the report's
 ``noise`` table gives each noisy RMSE as a ratio to the same model's clean one.
@@ -29,6 +33,7 @@ from ropedreamer_core.evaluation.metrics import (
     accuracy_on_crossing_states,
     has_crossing,
     link_error_mm,
+    paired_difference_mm,
     rmse_mm,
     topology_matches,
 )
@@ -135,7 +140,7 @@ def evaluate(
         "true_states_with_crossings": round(float(crossing.mean()), 4),
         "models": {},
     }
-    forecasts = {}
+    forecasts, per_rollout = {}, {}
     for i, path in enumerate(checkpoints):
         checkpoint = load_checkpoint(path)
         checkpoint.check_rope(dataset.n_segments, dataset.link_length_m)
@@ -145,6 +150,7 @@ def evaluate(
         run = Path(path).parent.name
         label = checkpoint.name if run == checkpoint.name else f"{checkpoint.name} ({run})"
         forecasts[label] = predicted
+        per_rollout[label] = rmse_mm(predicted, truth)
         entry = {
             "checkpoint": str(path),
             "family": family_of(checkpoint.model.config),
@@ -176,6 +182,8 @@ def evaluate(
         report["models"][label] = entry
         if progress:
             progress(i + 1, len(checkpoints))
+    if len(per_rollout) > 1:
+        report["paired"] = paired_table(per_rollout, starts[:, 0])
     # reference: the rope does not move (the last warm-up state, repeated)
     still = np.repeat(states[starts[:, 0], starts[:, 1] + WARMUP - 1][:, None], HORIZON, axis=1)
     report["reference"] = {NO_CHANGE: forecast_metrics(still, truth, crossing)}
@@ -197,6 +205,30 @@ def evaluate(
     (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     (out / "report.md").write_text(markdown_table(report))
     return report
+
+
+def paired_table(per_rollout: dict[str, np.ndarray], trajectories: np.ndarray) -> dict:
+    """Each model's RMSE [mm] minus the first model's on the same rollouts at :data:`TABLE_STEPS`
+    (``per_rollout[label]`` is ``(R, H)``), with its standard error over the ``trajectories``
+    ``(R,)`` the rollouts start in (:func:`paired_difference_mm`): which gaps the rollouts resolve."""
+    (first, reference), *others = per_rollout.items()
+    rows = {}
+    for label, rmse in others:
+        mean, error = paired_difference_mm(rmse, reference, trajectories)
+        rows[label] = {
+            "difference_mm": [round(float(mean[s - 1]), 2) for s in TABLE_STEPS],
+            "standard_error_mm": [_rounded_or_none(error[s - 1]) for s in TABLE_STEPS],  # None: one trajectory
+        }
+    return {
+        "against": first,
+        "steps": list(TABLE_STEPS),
+        "trajectories": int(len(np.unique(trajectories))),
+        "rows": rows,
+    }
+
+
+def _rounded_or_none(value: float) -> float | None:
+    return None if np.isnan(value) else round(float(value), 2)
 
 
 def noise_table(
@@ -305,6 +337,28 @@ def uncertainty_table(report: dict) -> list[str]:
     return lines
 
 
+def paired_lines(report: dict) -> list[str]:
+    """The paired-difference table of a report with several models (empty otherwise)."""
+    paired = report.get("paired")
+    if not paired:
+        return []
+    lines = [
+        "",
+        f"Paired against {paired['against']}: the mean RMSE difference on the same rollouts ± its standard error "
+        f"over their {paired['trajectories']} trajectories (negative: better):",
+        "",
+        "| model | " + " | ".join(f"Δ RMSE t={s} [mm]" for s in paired["steps"]) + " |",
+        "|---|" + "---|" * len(paired["steps"]),
+    ]
+    for name, row in paired["rows"].items():
+        cells = " | ".join(
+            f"{d:+.1f}" + ("" if e is None else f" ± {e:.1f}")
+            for d, e in zip(row["difference_mm"], row["standard_error_mm"])
+        )
+        lines.append(f"| {name} | {cells} |")
+    return lines
+
+
 def markdown_table(report: dict) -> str:
     """The report as a Markdown table: RMSE mean +- std and topology accuracy at TABLE_STEPS."""
     head = (
@@ -333,6 +387,7 @@ def markdown_table(report: dict) -> str:
             latency = f"{1e3 * m['seconds_per_forecast'] / report['horizon']:.0f} (simulated)"
         links = f"{m['link_error_mm_mean'][TABLE_STEPS[-1] - 1]:.2f}" if "link_error_mm_mean" in m else "-"
         lines.append(f"| {name} | {rmse} | {topo} | {recon} | {links} | {latency} |")
+    lines += paired_lines(report)
     lines += uncertainty_table(report)
     noisy = [(name, m["noise"]) for name, m in report["models"].items() if m.get("noise")]
     if noisy:
