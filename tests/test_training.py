@@ -392,3 +392,31 @@ def test_selecting_on_forecasts_keeps_the_epoch_with_the_best_validation_open_lo
         row["val_loss"]
         for row in train(tiny_dataset_dir, tmp_path / "by_loss", dataclasses.replace(TINY, epochs=4))["history"]
     ]  # selecting differently trains the same weights
+
+
+def test_fine_tuning_keeps_the_starting_weights_as_best_until_an_epoch_beats_them(tiny_dataset_dir, tmp_path, capsys):
+    train(tiny_dataset_dir, tmp_path / "base", dataclasses.replace(TINY, epochs=2))
+    start = load_checkpoint(tmp_path / "base" / "best.pt")
+    wild = ["--window", "12", "--batch-size", "2", "--pred-horizon", "4", "--epochs", "2", "--lr", "0.3"]
+    args = [
+        "train",
+        "--data",
+        str(tiny_dataset_dir),
+        "--model",
+        "rssm-tiny",
+        "--init",
+        str(tmp_path / "base" / "best.pt"),
+    ]
+    assert main([*args, *wild, "--select-on", "forecast", "--out", str(tmp_path / "wild")]) == 0
+    said = capsys.readouterr().out
+    record = torch.load(tmp_path / "wild" / "last.pt", weights_only=True)["training"]
+    assert all(row["val_forecast_mm"] > record["initial_val"] for row in record["history"])  # lr 0.3 ruins it
+    assert "no epoch beat the starting checkpoint's validation forecast" in said
+    kept = load_checkpoint(tmp_path / "wild" / "best.pt")
+    assert kept.training["epoch"] == 0
+    assert all(torch.equal(a, b) for a, b in zip(start.model.state_dict().values(), kept.model.state_dict().values()))
+    gentle = dataclasses.replace(TINY, epochs=2, lr=1e-3, init=str(tmp_path / "base" / "best.pt"))
+    tuned = train(tiny_dataset_dir, tmp_path / "gentle", gentle)
+    losses = [row["val_loss"] for row in tuned["history"]]
+    assert losses[0] > tuned["initial_val"] > losses[1]  # worse, then better than the start
+    assert load_checkpoint(tmp_path / "gentle" / "best.pt").training["epoch"] == 2

@@ -48,14 +48,19 @@ def run(args: argparse.Namespace) -> None:
     bar.close()
     history = record["history"]
     if history and int(os.environ.get("RANK", "0")) == 0:
-        forecasts = record["config"]["select_on"] == "forecast"
-        best = min(history, key=lambda row: row["val_forecast_mm" if forecasts else "val_loss"])
-        figure = (
-            f"best validation forecast {best['val_forecast_mm']:.2f} mm"
-            if forecasts
-            else f"best validation loss {best['val_loss']:.4g}"
+        key = "val_forecast_mm" if record["config"]["select_on"] == "forecast" else "val_loss"
+        say = (
+            (lambda v: f"validation forecast {v:.2f} mm")
+            if key == "val_forecast_mm"
+            else (lambda v: f"validation loss {v:.4g}")
         )
+        best = min(history, key=lambda row: row[key])
+        start = record.get("initial_val")
+        if start is not None and best[key] >= start:
+            chosen = f"no epoch beat the starting checkpoint's {say(start)}: best.pt holds its weights"
+        else:
+            chosen = f"best {say(best[key])} at epoch {best['epoch']} (best.pt)"
         print(
-            f"{args.out}: {record['finished'] or 'stopped'}; {figure} at epoch {best['epoch']} (best.pt), "
+            f"{args.out}: {record['finished'] or 'stopped'}; {chosen}, "
             f"{sum(r['seconds'] for r in history):.0f} s training, metrics in metrics.csv"
         )

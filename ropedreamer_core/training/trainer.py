@@ -4,9 +4,9 @@ Under ``torchrun`` with ``distributed=True`` the same loop runs data-parallel
 (:mod:`ropedreamer_core.training.distributed`); the checkpoints, metrics and resume are the same.
 
 A run directory holds ``best.pt`` (best validation loss so far, or with ``select_on="forecast"``
-best validation open-loop RMSE), ``last.pt`` (the end of the
-latest epoch, with optimizer state, to resume from), ``metrics.csv`` (one row per epoch) and
-``loss_curves.png``.
+best validation open-loop RMSE; a fine-tuning run's starting weights until an epoch beats them),
+``last.pt`` (the end of the latest epoch, with optimizer state, to resume from), ``metrics.csv``
+(one row per epoch) and ``loss_curves.png``.
 Running the same command on the same directory resumes after a kill; every epoch draws its
 windows and noise from ``(seed, epoch)``, so a resumed run repeats what the killed one would
 have done.
@@ -429,6 +429,12 @@ def _train(
             log.info("%s already finished (%s)", out, state["finished"])
             return _record(config, state)
         log.info("resuming %s at epoch %d", out, state["epoch"] + 1)
+    elif source is not None:  # fine-tuning: an epoch must beat the starting weights to become best.pt
+        state["best_val"] = state["initial_val"] = _validate(model, io, val_split, dataset, config, ranks)[
+            _criterion(config)
+        ]
+        if ranks.is_main:
+            save_checkpoint(out / BEST, config.model, model, io, data_record, _record(config, state))
 
     metrics = _Metrics(out) if ranks.is_main else None
     n_train = train_split.points.shape[0]
@@ -478,11 +484,7 @@ def _train(
         sums = ranks.sum({**sums, "windows": count})
         count = sums.pop("windows")
         seconds = time.perf_counter() - start
-        val = validation_loss(model, io, val_split, config.window, config.batch_size, ranks)
-        if config.select_on == "forecast":  # rank 0 forecasts the whole split and tells the others
-            val["forecast_mm"] = ranks.from_main(
-                mean_forecast_rmse_mm(Forecaster(model, io), *dataset.subset("val")) if ranks.is_main else None
-            )
+        val = _validate(model, io, val_split, dataset, config, ranks)
         row = {
             "epoch": epoch + 1,
             **{f"train_{k}": v / count for k, v in sums.items()},
@@ -491,7 +493,7 @@ def _train(
         row.update(seconds=seconds, windows_per_s=count / seconds, epoch_seconds=time.perf_counter() - start)
         state["history"].append(row)
         state["epoch"] = epoch + 1
-        criterion = val["forecast_mm" if config.select_on == "forecast" else "loss"]
+        criterion = val[_criterion(config)]
         improved = criterion < state["best_val"]
         if improved:
             state["best_val"], state["bad_epochs"] = criterion, 0
@@ -523,6 +525,24 @@ def _train(
 
         plot_training_curves(state["history"], out / CURVES, title=f"{config.model} on {data_dir}")
     return _record(config, state)
+
+
+def _criterion(config: TrainConfig) -> str:
+    """The validation figure that picks best.pt (a key of :func:`_validate`'s result)."""
+    return "forecast_mm" if config.select_on == "forecast" else "loss"
+
+
+def _validate(
+    model: torch.nn.Module, io: ModelIO, val_split: Split, dataset: RopeDataset, config: TrainConfig, ranks: Ranks
+) -> dict[str, float]:
+    """The validation loss parts, and with ``select_on="forecast"`` the validation split's mean
+    open-loop RMSE [mm] as ``forecast_mm`` (rank 0 forecasts the whole split and tells the others)."""
+    val = validation_loss(model, io, val_split, config.window, config.batch_size, ranks)
+    if config.select_on == "forecast":
+        val["forecast_mm"] = ranks.from_main(
+            mean_forecast_rmse_mm(Forecaster(model, io), *dataset.subset("val")) if ranks.is_main else None
+        )
+    return val
 
 
 def _budget_spent(history: list[dict], max_minutes: float) -> bool:
@@ -606,6 +626,7 @@ def _record(config: TrainConfig, state: dict) -> dict:
     return {
         "config": dataclasses.asdict(config),
         **{k: state[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished", "world_size")},
+        "initial_val": state.get("initial_val"),
     }
 
 
@@ -633,6 +654,7 @@ def _resume(
     model.load_state_dict(payload["state_dict"])
     optimizer.load_state_dict(saved["optimizer"])
     state = {k: saved[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")}
+    state["initial_val"] = saved.get("initial_val")  # runs saved before it: None
     state["world_size"] = world_size
     if (
         state["epoch"] < config.epochs
