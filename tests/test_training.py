@@ -334,6 +334,7 @@ def test_the_adapt_preset_fine_tunes_with_small_batches_and_a_small_constant_lr(
     saved = load_checkpoint(out / "last.pt").training["config"]
     assert (saved["lr"], saved["lr_schedule"], saved["batch_size"], saved["mirror"]) == (1e-5, "constant", 16, True)
     assert (saved["epochs"], saved["patience"], saved["max_minutes"]) == (2, 15, 10.0)  # a flag overrides it
+    assert saved["select_on"] == "forecast" and "val_forecast_mm" in metrics_rows(out)[0]
     assert len(metrics_rows(out)) == 2
 
 

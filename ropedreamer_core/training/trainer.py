@@ -178,14 +178,16 @@ class TrainConfig:
 PRESETS: dict[str, dict] = {
     "paper": {},
     "fit": dict(lr=3e-4, lr_schedule="cosine", warmup_steps=200, batch_size=64, mirror=True, precision="bf16"),
-    "adapt": dict(lr=1e-5, batch_size=16, mirror=True, epochs=100, patience=15, max_minutes=10.0),
+    "adapt": dict(lr=1e-5, batch_size=16, mirror=True, epochs=100, patience=15, max_minutes=10.0, select_on="forecast"),
 }
 """Named training recipes (``ropedreamer train --preset``): ``paper`` is the paper's settings
 (the TrainConfig defaults); ``fit`` is what trained the shipped RopeDreamer-Res (higher peak lr
 with warm-up and cosine decay, batch 64, mirror augmentation, bf16 autocast); ``adapt``
 fine-tunes a checkpoint (``--init``) on a few recorded trajectories in at most 10 minutes: a
 constant lr of 1e-5 (3e-5, 1e-4 and 3e-4 did worse, docs/your-own-rope.md), batches of 16 so that
-10 trajectories make 3 steps per epoch, no warm-up, early stopping after 15 epochs."""
+10 trajectories make 3 steps per epoch, no warm-up, early stopping after 15 epochs without a
+better validation forecast (with 10 trajectories, selecting on the loss instead forgot more of
+the paper's scene and gained less on the other world at t = 50, docs/your-own-rope.md)."""
 
 
 @dataclasses.dataclass
