@@ -45,10 +45,13 @@ def plot_rope_states(states: Sequence[np.ndarray], titles: Sequence[str], path: 
     plt.close(fig)
 
 
-def plot_training_curves(history: Sequence[dict], path: str | os.PathLike, title: str = "") -> None:
+def plot_training_curves(
+    history: Sequence[dict], path: str | os.PathLike, title: str = "", initial: float | None = None
+) -> None:
     """Training and validation loss (and their recon / pred / KL parts) per epoch, log scale;
     for runs that select on forecasts (``val_forecast_mm``) a third panel of the validation
-    open-loop RMSE [mm], and the best epoch is the one it picked."""
+    open-loop RMSE [mm]. The circled epoch is best.pt's; ``initial``: a fine-tune's starting
+    weights' figure (a dotted line), which an epoch must beat to be circled."""
     plt = _pyplot()
     epochs = [row["epoch"] for row in history]
     forecasts = "val_forecast_mm" in history[0]
@@ -60,15 +63,20 @@ def plot_training_curves(history: Sequence[dict], path: str | os.PathLike, title
                 axes[1].plot(
                     epochs, [row[f"{split}_{part}"] for row in history], style, color=color, label=f"{split} {part}"
                 )
-    best = min(history, key=lambda row: row["val_forecast_mm" if forecasts else "val_loss"])
-    marker = dict(mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})")
-    axes[0].plot(best["epoch"], best["val_loss"], "o", **marker)
+    key = "val_forecast_mm" if forecasts else "val_loss"
+    chosen = axes[2] if forecasts else axes[0]
     if forecasts:
-        axes[2].plot(
-            epochs, [row["val_forecast_mm"] for row in history], "--", color="tab:purple", label="val forecast"
-        )
-        axes[2].plot(best["epoch"], best["val_forecast_mm"], "o", **marker)
-        axes[2].set_ylabel("open-loop RMSE, mean over steps [mm]")
+        chosen.plot(epochs, [row[key] for row in history], "--", color="tab:purple", label="val forecast")
+        chosen.set_ylabel("open-loop RMSE, mean over steps [mm]")
+    scored = [row for row in history if np.isfinite(row[key])]
+    best = min(scored, key=lambda row: row[key]) if scored else None
+    if initial is not None:
+        chosen.axhline(initial, ls=":", color="gray", label="starting weights (best.pt until an epoch beats them)")
+    if best is not None and (initial is None or best[key] < initial):
+        marker = dict(mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})")
+        axes[0].plot(best["epoch"], best["val_loss"], "o", **marker)
+        if forecasts:
+            chosen.plot(best["epoch"], best[key], "o", **marker)
     for ax in axes:
         ax.set_yscale("log")
         ax.set_xlabel("epoch")

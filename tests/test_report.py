@@ -22,9 +22,9 @@ from ropedreamer_core.sim import MotionConfig, RopeSceneConfig, RopeSimulator
 from ropedreamer_core.training.trainer import Split
 
 
-def write_checkpoint(path, data_dir, n_segments=10):
-    """An untrained tiny model with the dataset's own normalisation."""
-    torch.manual_seed(0)
+def write_checkpoint(path, data_dir, n_segments=10, seed=0):
+    """An untrained tiny model (initial weights of ``seed``) with the dataset's own normalisation."""
+    torch.manual_seed(seed)
     model = RSSM(model_config("rssm-tiny", n_segments=n_segments)).eval()
     if n_segments == 10:
         split = Split.of(load_dataset(data_dir), "train")
@@ -44,7 +44,7 @@ def test_paired_differences_take_their_standard_error_over_trajectories_not_roll
     rmse = np.array([[1.0, 2.0], [3.0, 2.0], [2.0, 2.0], [5.0, 1.0], [7.0, 3.0]])
     groups = np.array([4, 4, 4, 9, 9])  # trajectory means: [2, 2] and [6, 2]
     mean, error = paired_difference_mm(rmse, reference, groups)
-    assert mean.tolist() == pytest.approx([18 / 5, 2.0])  # over rollouts
+    assert mean.tolist() == pytest.approx([4.0, 2.0])  # over trajectory means, not rollouts (3.6 at step 1)
     assert error.tolist() == pytest.approx([np.std([2, 6], ddof=1) / np.sqrt(2), 0.0])  # over trajectory means
     assert np.isnan(paired_difference_mm(rmse[:3], reference[:3], groups[:3])[1]).all()
 
@@ -95,6 +95,27 @@ def test_evaluate_writes_a_report_for_every_checkpoint(long_dataset_dir, tmp_pat
         "topology_per_step.png",
         "overlay_t20.png",
     }
+
+
+def test_the_paired_table_differences_each_model_from_the_first_over_their_trajectories(long_dataset_dir, tmp_path):
+    import re
+
+    for name, seed in (("a", 0), ("b", 1)):
+        (tmp_path / name).mkdir()
+        write_checkpoint(tmp_path / name / "best.pt", long_dataset_dir, seed=seed)
+    paths = [str(tmp_path / name / "best.pt") for name in ("a", "b")]
+    report = evaluate(long_dataset_dir, paths, tmp_path / "r", split="all")  # 3 trajectories, a rollout each
+    a, b = (report["models"][f"rssm-tiny ({name})"]["rmse_mm_mean"] for name in ("a", "b"))
+    paired = report["paired"]
+    assert paired["against"] == "rssm-tiny (a)" and paired["trajectories"] == 3
+    row = paired["rows"]["rssm-tiny (b)"]
+    assert row["difference_mm"] == pytest.approx([b[s - 1] - a[s - 1] for s in paired["steps"]], abs=0.01)
+    assert all(error > 0 for error in row["standard_error_mm"])
+    markdown = (tmp_path / "r" / "report.md").read_text()
+    assert "Paired against rssm-tiny (a)" in markdown
+    assert re.search(r"\| rssm-tiny \(b\) \| [+-]\d+\.\d ± \d+\.\d \|", markdown)
+    with pytest.raises(ValueError, match="is given twice"):
+        evaluate(long_dataset_dir, [paths[0], paths[0]], tmp_path / "twice", split="all")
 
 
 def test_evaluate_refuses_a_checkpoint_for_another_rope(long_dataset_dir, tmp_path, capsys):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 
 from ropedreamer_core.commands.common import CliError
@@ -22,7 +23,8 @@ def add_parser(sub) -> None:
         help=(
             "training recipe: paper (default: the paper's settings), fit (lr 3e-4 with warm-up and cosine decay, "
             "batch 64, mirror augmentation, bf16) or adapt (fine-tuning --init on a few recorded trajectories: "
-            "lr 1e-5, batch 16, mirror, at most 100 epochs and 10 minutes); the flags below override it"
+            "lr 1e-5, batch 16, mirror, selected on validation forecasts, at most 100 epochs and 10 minutes); "
+            "the flags below override it"
         ),
     )
     add_arguments(p, TrainConfig, unset=True)
@@ -54,12 +56,15 @@ def run(args: argparse.Namespace) -> None:
             if key == "val_forecast_mm"
             else (lambda v: f"validation loss {v:.4g}")
         )
-        best = min(history, key=lambda row: row[key])
         start = record.get("initial_val")
-        if start is not None and best[key] >= start:
+        scored = [row for row in history if not math.isnan(row[key])]  # a diverged epoch is never best.pt
+        best = min(scored, key=lambda row: row[key]) if scored else None
+        if best is not None and (start is None or best[key] < start):
+            chosen = f"best {say(best[key])} at epoch {best['epoch']} (best.pt)"
+        elif start is not None:
             chosen = f"no epoch beat the starting checkpoint's {say(start)}: best.pt holds its weights"
         else:
-            chosen = f"best {say(best[key])} at epoch {best['epoch']} (best.pt)"
+            chosen = "every validation figure was NaN: no best.pt"
         print(
             f"{args.out}: {record['finished'] or 'stopped'}; {chosen}, "
             f"{sum(r['seconds'] for r in history):.0f} s training, metrics in metrics.csv"

@@ -57,15 +57,15 @@ def coverage(mean: np.ndarray, radius: np.ndarray, truth: np.ndarray) -> np.ndar
 def paired_difference_mm(rmse: np.ndarray, reference: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard error [mm] of ``rmse - reference`` (both ``(R, H)``, per rollout and
     step, on the same rollouts), per step. Rollouts of one group (``groups (R,)``: their
-    trajectory) share a start and are not independent, so the error is over group means: the
-    standard deviation of the G group means over sqrt(G) (NaN for one group)."""
+    trajectory) share a trajectory and are not independent, so both are over the G group means:
+    their mean, and their standard deviation over sqrt(G) (NaN for one group)."""
     difference = np.asarray(rmse, dtype=np.float64) - np.asarray(reference, dtype=np.float64)
     labels, index = np.unique(groups, return_inverse=True)
     sums = np.zeros((len(labels), difference.shape[1]))
     np.add.at(sums, index, difference)
     means = sums / np.bincount(index)[:, None]
     spread = means.std(0, ddof=1) / np.sqrt(len(labels)) if len(labels) > 1 else np.full(means.shape[1], np.nan)
-    return difference.mean(0), spread
+    return means.mean(0), spread
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float | None:

@@ -116,6 +116,9 @@ def evaluate(
     and the report's ``uncertainty`` record measures their calibration
     (:mod:`ropedreamer_core.evaluation.calibration`; ``reliability_<run>.png``, and
     ``spread_band_<run>.png``: a typical rollout and its 90% band from above)."""
+    repeated = sorted({str(path) for path in checkpoints if checkpoints.count(path) > 1})
+    if repeated:
+        raise ValueError(f"checkpoint {repeated[0]} is given twice")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     dataset = load_dataset(data_dir)
@@ -149,6 +152,8 @@ def evaluate(
         predicted, _ = open_loop_forecasts(forecaster, states, actions, starts)
         run = Path(path).parent.name
         label = checkpoint.name if run == checkpoint.name else f"{checkpoint.name} ({run})"
+        if label in forecasts:  # e.g. best.pt and last.pt of one run
+            label = f"{checkpoint.name} ({path})"
         forecasts[label] = predicted
         per_rollout[label] = rmse_mm(predicted, truth)
         entry = {
@@ -216,8 +221,8 @@ def paired_table(per_rollout: dict[str, np.ndarray], trajectories: np.ndarray) -
     for label, rmse in others:
         mean, error = paired_difference_mm(rmse, reference, trajectories)
         rows[label] = {
-            "difference_mm": [round(float(mean[s - 1]), 2) for s in TABLE_STEPS],
-            "standard_error_mm": [_rounded_or_none(error[s - 1]) for s in TABLE_STEPS],  # None: one trajectory
+            "difference_mm": [_rounded_or_none(mean[s - 1]) for s in TABLE_STEPS],  # None: a diverged model
+            "standard_error_mm": [_rounded_or_none(error[s - 1]) for s in TABLE_STEPS],  # None: one trajectory too
         }
     return {
         "against": first,
@@ -352,7 +357,7 @@ def paired_lines(report: dict) -> list[str]:
     ]
     for name, row in paired["rows"].items():
         cells = " | ".join(
-            f"{d:+.1f}" + ("" if e is None else f" ± {e:.1f}")
+            "-" if d is None else f"{d:+.1f}" + ("" if e is None else f" ± {e:.1f}")
             for d, e in zip(row["difference_mm"], row["standard_error_mm"])
         )
         lines.append(f"| {name} | {cells} |")

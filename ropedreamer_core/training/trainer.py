@@ -432,9 +432,7 @@ def _train(
             return _record(config, state)
         log.info("resuming %s at epoch %d", out, state["epoch"] + 1)
     elif source is not None:  # fine-tuning: an epoch must beat the starting weights to become best.pt
-        state["best_val"] = state["initial_val"] = _validate(model, io, val_split, dataset, config, ranks)[
-            _criterion(config)
-        ]
+        state["initial_val"] = _validate(model, io, val_split, dataset, config, ranks)[_criterion(config)]
         if ranks.is_main:
             save_checkpoint(out / BEST, config.model, model, io, data_record, _record(config, state))
 
@@ -496,11 +494,13 @@ def _train(
         state["history"].append(row)
         state["epoch"] = epoch + 1
         criterion = val[_criterion(config)]
-        improved = criterion < state["best_val"]
+        improved = criterion < state["best_val"]  # the best epoch of this run: patience counts from it
         if improved:
             state["best_val"], state["bad_epochs"] = criterion, 0
         else:
             state["bad_epochs"] += 1
+        start = state.get("initial_val")  # a fine-tune's starting weights, as validated before epoch 1
+        kept = improved and (start is None or criterion < start)  # best.pt: the best epoch, if it beats them
         if state["bad_epochs"] >= config.patience:
             state["finished"] = f"early stopping after epoch {epoch + 1}"
         elif epoch + 1 == config.epochs:
@@ -511,7 +511,7 @@ def _train(
         if ranks.is_main:
             metrics.write(state["history"])
             training = _record(config, state)
-            if improved:
+            if kept:
                 save_checkpoint(out / BEST, config.model, model, io, data_record, training)
             save_checkpoint(
                 out / LAST, config.model, model, io, data_record, {**training, "optimizer": optimizer.state_dict()}
@@ -525,7 +525,9 @@ def _train(
     if state["history"] and ranks.is_main:
         from ropedreamer_core.plots import plot_training_curves
 
-        plot_training_curves(state["history"], out / CURVES, title=f"{config.model} on {data_dir}")
+        plot_training_curves(
+            state["history"], out / CURVES, title=f"{config.model} on {data_dir}", initial=state.get("initial_val")
+        )
     return _record(config, state)
 
 
