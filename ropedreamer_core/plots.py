@@ -46,12 +46,16 @@ def plot_rope_states(states: Sequence[np.ndarray], titles: Sequence[str], path: 
 
 
 def plot_training_curves(
-    history: Sequence[dict], path: str | os.PathLike, title: str = "", initial: float | None = None
+    history: Sequence[dict],
+    path: str | os.PathLike,
+    title: str = "",
+    initial: float | None = None,
+    best_epoch: int | None = None,
 ) -> None:
     """Training and validation loss (and their recon / pred / KL parts) per epoch, log scale;
     for runs that select on forecasts (``val_forecast_mm``) a third panel of the validation
-    open-loop RMSE [mm]. The circled epoch is best.pt's; ``initial``: a fine-tune's starting
-    weights' figure (a dotted line), which an epoch must beat to be circled."""
+    open-loop RMSE [mm]. ``best_epoch`` (the epoch best.pt holds; 0 or None: none of these) is
+    circled; ``initial``: a fine-tune's starting weights' figure, a dotted line."""
     plt = _pyplot()
     epochs = [row["epoch"] for row in history]
     forecasts = "val_forecast_mm" in history[0]
@@ -68,11 +72,10 @@ def plot_training_curves(
     if forecasts:
         chosen.plot(epochs, [row[key] for row in history], "--", color="tab:purple", label="val forecast")
         chosen.set_ylabel("open-loop RMSE, mean over steps [mm]")
-    scored = [row for row in history if np.isfinite(row[key])]
-    best = min(scored, key=lambda row: row[key]) if scored else None
     if initial is not None:
         chosen.axhline(initial, ls=":", color="gray", label="starting weights (best.pt until an epoch beats them)")
-    if best is not None and (initial is None or best[key] < initial):
+    if best_epoch:
+        best = next(row for row in history if row["epoch"] == best_epoch)
         marker = dict(mfc="none", mec="red", ms=10, label=f"best (epoch {best['epoch']})")
         axes[0].plot(best["epoch"], best["val_loss"], "o", **marker)
         if forecasts:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import os
 
 from ropedreamer_core.commands.common import CliError
@@ -56,15 +55,14 @@ def run(args: argparse.Namespace) -> None:
             if key == "val_forecast_mm"
             else (lambda v: f"validation loss {v:.4g}")
         )
-        start = record.get("initial_val")
-        scored = [row for row in history if not math.isnan(row[key])]  # a diverged epoch is never best.pt
-        best = min(scored, key=lambda row: row[key]) if scored else None
-        if best is not None and (start is None or best[key] < start):
-            chosen = f"best {say(best[key])} at epoch {best['epoch']} (best.pt)"
-        elif start is not None:
-            chosen = f"no epoch beat the starting checkpoint's {say(start)}: best.pt holds its weights"
+        best_epoch = record["best_epoch"]
+        if best_epoch:
+            best = next(row for row in history if row["epoch"] == best_epoch)
+            chosen = f"best {say(best[key])} at epoch {best_epoch} (best.pt)"
+        elif best_epoch == 0:
+            chosen = f"no epoch beat the starting checkpoint's {say(record['initial_val'])}: best.pt holds its weights"
         else:
-            chosen = "every validation figure was NaN: no best.pt"
+            chosen = "no epoch had a finite validation figure: no best.pt"
         print(
             f"{args.out}: {record['finished'] or 'stopped'}; {chosen}, "
             f"{sum(r['seconds'] for r in history):.0f} s training, metrics in metrics.csv"

@@ -420,10 +420,12 @@ def _train(
         "epoch": 0,
         "history": [],
         "best_val": float("inf"),
+        "best_epoch": None,  # the epoch best.pt holds (0: a fine-tune's starting weights; None: none yet)
         "bad_epochs": 0,
         "finished": "",
         "world_size": ranks.world_size,
     }
+    val_arrays = dataset.subset("val")  # (points, actions) as numpy, for the forecasts of select_on forecast
 
     if (out / LAST).exists():
         state = _resume(out / LAST, config, data_record, model, optimizer, ranks.world_size)
@@ -432,7 +434,8 @@ def _train(
             return _record(config, state)
         log.info("resuming %s at epoch %d", out, state["epoch"] + 1)
     elif source is not None:  # fine-tuning: an epoch must beat the starting weights to become best.pt
-        state["initial_val"] = _validate(model, io, val_split, dataset, config, ranks)[_criterion(config)]
+        state["initial_val"] = _validate(model, io, val_split, val_arrays, config, ranks)[_criterion(config)]
+        state["best_epoch"] = 0
         if ranks.is_main:
             save_checkpoint(out / BEST, config.model, model, io, data_record, _record(config, state))
 
@@ -484,7 +487,7 @@ def _train(
         sums = ranks.sum({**sums, "windows": count})
         count = sums.pop("windows")
         seconds = time.perf_counter() - start
-        val = _validate(model, io, val_split, dataset, config, ranks)
+        val = _validate(model, io, val_split, val_arrays, config, ranks)
         row = {
             "epoch": epoch + 1,
             **{f"train_{k}": v / count for k, v in sums.items()},
@@ -501,6 +504,8 @@ def _train(
             state["bad_epochs"] += 1
         start = state.get("initial_val")  # a fine-tune's starting weights, as validated before epoch 1
         kept = improved and (start is None or criterion < start)  # best.pt: the best epoch, if it beats them
+        if kept:
+            state["best_epoch"] = epoch + 1
         if state["bad_epochs"] >= config.patience:
             state["finished"] = f"early stopping after epoch {epoch + 1}"
         elif epoch + 1 == config.epochs:
@@ -526,7 +531,11 @@ def _train(
         from ropedreamer_core.plots import plot_training_curves
 
         plot_training_curves(
-            state["history"], out / CURVES, title=f"{config.model} on {data_dir}", initial=state.get("initial_val")
+            state["history"],
+            out / CURVES,
+            title=f"{config.model} on {data_dir}",
+            initial=state.get("initial_val"),
+            best_epoch=state["best_epoch"],
         )
     return _record(config, state)
 
@@ -537,14 +546,20 @@ def _criterion(config: TrainConfig) -> str:
 
 
 def _validate(
-    model: torch.nn.Module, io: ModelIO, val_split: Split, dataset: RopeDataset, config: TrainConfig, ranks: Ranks
+    model: torch.nn.Module,
+    io: ModelIO,
+    val_split: Split,
+    val_arrays: tuple[np.ndarray, np.ndarray],
+    config: TrainConfig,
+    ranks: Ranks,
 ) -> dict[str, float]:
-    """The validation loss parts, and with ``select_on="forecast"`` the validation split's mean
-    open-loop RMSE [mm] as ``forecast_mm`` (rank 0 forecasts the whole split and tells the others)."""
+    """The validation loss parts, and with ``select_on="forecast"`` the mean open-loop RMSE [mm]
+    of ``val_arrays`` (the validation split's points and actions) as ``forecast_mm`` (rank 0
+    forecasts the whole split and tells the others)."""
     val = validation_loss(model, io, val_split, config.window, config.batch_size, ranks)
     if config.select_on == "forecast":
         val["forecast_mm"] = ranks.from_main(
-            mean_forecast_rmse_mm(Forecaster(model, io), *dataset.subset("val")) if ranks.is_main else None
+            mean_forecast_rmse_mm(Forecaster(model, io), *val_arrays) if ranks.is_main else None
         )
     return val
 
@@ -629,7 +644,7 @@ def _init_checkpoint(config: TrainConfig, n_segments: int, link_length_m: float)
 def _record(config: TrainConfig, state: dict) -> dict:
     return {
         "config": dataclasses.asdict(config),
-        **{k: state[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished", "world_size")},
+        **{k: state[k] for k in ("epoch", "history", "best_val", "best_epoch", "bad_epochs", "finished", "world_size")},
         "initial_val": state.get("initial_val"),
     }
 
@@ -659,6 +674,12 @@ def _resume(
     optimizer.load_state_dict(saved["optimizer"])
     state = {k: saved[k] for k in ("epoch", "history", "best_val", "bad_epochs", "finished")}
     state["initial_val"] = saved.get("initial_val")  # runs saved before it: None
+    if "best_epoch" in saved:
+        state["best_epoch"] = saved["best_epoch"]
+    else:  # saved before it was recorded: best.pt was the run's lowest validation loss
+        state["best_epoch"] = (
+            min(state["history"], key=lambda row: row["val_loss"])["epoch"] if state["history"] else None
+        )
     state["world_size"] = world_size
     if (
         state["epoch"] < config.epochs
