@@ -4,14 +4,18 @@ A rope from the simulator is an exact chain: every link is one link length long.
 perception system carries noise of a few millimetres, and the model's residual step starts from
 the observed rope: unsmoothed, that noise goes straight into the forecast (σ = 5 mm per axis made
 the first step 15× worse, ``docs/noise.md``). This module estimates the noise of each rope from
-the spread of its point spacing and smooths it by as much:
+the spread of its point spacing and smooths it:
 
 - noise estimate: points ``p_i = x_i + ε_i`` with ``ε ~ N(0, σ²)`` per axis, equally spaced along
   the rope, give spacings ``|p_{i+1} - p_i|`` whose standard deviation is ``√2 σ`` (for σ well
   below the spacing). An exact chain gives 0 and passes unchanged, bit for bit.
-- :func:`smooth_ropes`, for ropes of any point spacing: per axis, the Whittaker smoother
-  ``x = argmin |x - p|² + λ |D² x|²`` (``D²`` the second difference along the rope), i.e.
-  ``(I + λ D²ᵀD²) x = p``, with ``λ = SMOOTHING_PER_MM2 · (σ̂ / 1 mm)²``.
+- :func:`smooth_ropes`, for ropes of any point spacing (a tracker's): per axis, the Whittaker
+  smoother ``x = argmin |x - p|² + λ |D² x|²`` (``D²`` the second difference along the rope),
+  i.e. ``(I + λ D²ᵀD²) x = p``, with λ chosen per rope by generalised cross-validation
+  (:func:`gcv_lambdas`). No noise estimate or spacing enters λ: a constant per mm² of estimated
+  noise, chosen for points one link apart, over-smoothed a tracker's sparser points (second
+  differences of points h apart grow as h²) and read the chords that cut the rope's bends, and
+  uneven spacing, as noise (docs/noise.md).
 - :func:`fit_chains`, for ropes of the model's points at its link length (what the model reads):
   the same objective over exact chains only, ``x_i = x_0 + ℓ Σ_{j<i} d_j`` with unit links
   ``d_j``, so ``|D² x|² = ℓ² Σ_j |d_{j+1} - d_j|²``, and ``λ = CHAIN_SMOOTHING_PER_MM2 · (σ̂ / 1 mm)²``.
@@ -21,8 +25,7 @@ the spread of its point spacing and smooths it by as much:
   smoother's uneven links added up along the rope).
 
 Both constants were chosen on tuning data, apart from the held-out figures (docs/noise.md); a
-larger one blurs the rope's real bends, a smaller one leaves noise. Trackers that space their
-points unevenly inflate the estimate (more smoothing than needed).
+larger one blurs the rope's real bends, a smaller one leaves noise.
 """
 
 from __future__ import annotations
@@ -35,7 +38,9 @@ import torch.nn.functional as F
 NOISE_FLOOR_M = 2e-4
 """Ropes whose estimated noise is below this [m] pass unchanged (exact chains: ~1e-6 m)."""
 SMOOTHING_PER_MM2 = 0.4
-"""λ of the Whittaker smoother per square millimetre of estimated noise."""
+"""λ of the Whittaker smoother that starts the chain fit, per square millimetre of estimated noise."""
+GCV_LAMBDAS = torch.logspace(-4.0, 4.0, 81, dtype=torch.float64)
+"""The λ that :func:`gcv_lambdas` chooses from: 10^-4 to 10^4, ten per decade."""
 CHAIN_SMOOTHING_PER_MM2 = 0.8
 """λ of the chain fit per square millimetre of estimated noise."""
 CHAIN_ITERATIONS = 3
@@ -75,17 +80,35 @@ def _noisy_ropes(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torc
     return (flat, noisy, sigma_mm) if bool(noisy.any()) else None
 
 
+def gcv_lambdas(points: torch.Tensor) -> torch.Tensor:
+    """The Whittaker λ of :data:`GCV_LAMBDAS` for each rope ``(B, N, 3)`` [m] -> ``(B,)``: the one
+    with the least generalised cross-validation score ``(|x_λ - p|² / 3N) / (1 - tr(H_λ) / N)²``
+    (Craven and Wahba, 1979) of the smoothed rope ``x_λ = H_λ p``, one λ for the three axes.
+
+    The score estimates the error of predicting each point from the others: it grows when λ
+    leaves noise and when it flattens real bends. With ``D²ᵀD² = V diag(s) Vᵀ``, ``H_λ`` has the
+    eigenvalues ``1 / (1 + λ s_i)``, so every λ costs one product."""
+    n = points.shape[-2]
+    eigenvalues, vectors = torch.linalg.eigh(_second_difference_penalty(n, torch.float64, points.device))
+    energy = torch.einsum("ij,bik->bjk", vectors, points.double()).square().sum(-1)  # (B, N) per eigenvector
+    lambdas = GCV_LAMBDAS.to(points.device)
+    kept = 1.0 / (1.0 + lambdas[:, None] * eigenvalues.clamp(min=0.0)[None])  # (K, N): H_λ's eigenvalues
+    residual = torch.einsum("kn,bn->bk", (1.0 - kept).square(), energy) / (3 * n)
+    score = residual / (1.0 - kept.sum(-1) / n).square()[None]
+    return lambdas[score.argmin(-1)]
+
+
 def smooth_ropes(points: torch.Tensor) -> torch.Tensor:
-    """Ropes ``(..., N, 3)`` [m] with their sensor noise smoothed by the Whittaker smoother
-    (module docstring); ropes with an estimated noise under :data:`NOISE_FLOOR_M`, and ropes of
-    fewer than 4 points, are returned as they are."""
+    """Ropes ``(..., N, 3)`` [m] with their sensor noise smoothed by the Whittaker smoother, λ per
+    rope by :func:`gcv_lambdas` (module docstring); ropes with an estimated noise under
+    :data:`NOISE_FLOOR_M`, and ropes of fewer than 4 points, are returned as they are."""
     found = _noisy_ropes(points)
     if found is None:
         return points
-    flat, noisy, sigma_mm = found
+    flat, noisy, _ = found
     smoothed = flat.clone()
-    lam = SMOOTHING_PER_MM2 * sigma_mm[noisy].double() ** 2
-    smoothed[noisy] = _whittaker(flat[noisy].double(), lam).to(points.dtype)
+    ropes = flat[noisy].double()
+    smoothed[noisy] = _whittaker(ropes, gcv_lambdas(ropes)).to(points.dtype)
     return smoothed.reshape(points.shape)
 
 

@@ -142,6 +142,7 @@ def resample_like(
     n_points: int,
     link_length_m: float,
     length_tolerance: float = DEFAULT_LENGTH_TOLERANCE,
+    new_rope_distance_m: float = float("inf"),
 ) -> tuple[np.ndarray, bool]:
     """:func:`resample_rope` of ``points``, numbered as the ``previous`` model rope ``(L, 3)`` was.
 
@@ -149,8 +150,10 @@ def resample_like(
     numberings are resampled (from each end of the polyline) and the one whose mean point
     distance to ``previous`` is smaller is kept: between two frames of one rope, which moves by
     at most an action's displacement, the right numbering is the closer one. With ``previous``
-    None the perception's numbering is kept. After a reversal segment u of the perception's
-    numbering is segment L - 1 - u of the model's.
+    None, or when both numberings are farther than ``new_rope_distance_m`` [m] from it (another
+    rope, or the same one reset: the distances say nothing about the numbering then), the
+    perception's numbering is kept. After a reversal segment u of the perception's numbering is
+    segment L - 1 - u of the model's.
     """
     rope = resample_rope(points, n_points, link_length_m, length_tolerance)
     if previous is None:
@@ -158,9 +161,16 @@ def resample_like(
     reversed_rope = resample_rope(np.asarray(points)[::-1], n_points, link_length_m, length_tolerance)
     kept = mean_distance_m(rope, previous)
     flipped = mean_distance_m(reversed_rope, previous)
-    return (reversed_rope, True) if flipped < kept else (rope, False)
+    return (reversed_rope, True) if flipped < min(kept, new_rope_distance_m) else (rope, False)
 
 
+NEW_ROPE_DISTANCE_M = 0.12
+"""Mean point distance [m], beyond the executed actions' displacements since the last frame, at
+which a frame in both numberings counts as a new rope for the numbering (:func:`resample_like`):
+the tracker's numbering is kept. One action moves the rope's points by at most about its
+displacement on average (at most 51 mm for the data's 50 mm moves, 12 held-out trajectories),
+while the first rope of another trajectory lies at least 167 mm from the last rope of the one
+before (both numberings, the same 12 trajectories)."""
 SETTLE_TOLERANCE_M = 0.020
 """Largest :func:`settle_distance_m` [m] between two frames of one settled rope. With 2 mm of noise
 per axis two frames of one rope are about 8 mm apart by that measure; an action moves the held
@@ -190,7 +200,9 @@ class PerceptionFrontEnd:
     """Frames of a tracked rope in, states of the model's rope out (one per settled rope).
 
     Feed every frame to :meth:`add_frame`, in arrival order. Each frame is resampled onto the
-    model's rope (:func:`resample_like`, its numbering kept as the first frame's). Consecutive
+    model's rope (:func:`resample_like`, numbered as the frame before it; a frame farther than
+    :data:`NEW_ROPE_DISTANCE_M` from that one in both numberings, a rope reset or another rope,
+    keeps the tracker's numbering). Consecutive
     frames within ``settle_tolerance_m`` (:func:`settle_distance_m`) of the first frame of their group
     show one settled rope (an executed action in between, :meth:`action_executed`, begins a new
     group whatever the distance); once ``settle_frames`` of them arrived, their mean (chained to exact
@@ -221,6 +233,7 @@ class PerceptionFrontEnd:
         self._acted = False  # an action was executed since the group began: the next frame begins another
         self._state: np.ndarray | None = None  # the current group's state, once settled
         self._reference: np.ndarray | None = None  # the newest rope, for the numbering
+        self._moved_m = 0.0  # how far the executed actions since the newest frame moved the gripper
         self.frames = 0
         self._unsettled_run = 0  # frames in a row that made no state
         self.flips = 0
@@ -228,7 +241,11 @@ class PerceptionFrontEnd:
 
     def add_frame(self, points: np.ndarray, stamp: object) -> tuple[np.ndarray, object] | None:
         """A frame ``(N, 3)`` [m] stamped ``stamp``: the state ``(L, 3)`` [m] and stamp it makes, or None."""
-        rope, flipped = resample_like(points, self._reference, self.n_points, self.link_length_m, self.length_tolerance)
+        new_rope_m = NEW_ROPE_DISTANCE_M + self._moved_m
+        rope, flipped = resample_like(
+            points, self._reference, self.n_points, self.link_length_m, self.length_tolerance, new_rope_m
+        )
+        self._moved_m = 0.0
         self.frames += 1
         self.flips += flipped
         self._reference = rope
@@ -243,13 +260,16 @@ class PerceptionFrontEnd:
 
     @property
     def reference(self) -> np.ndarray | None:
-        """The newest rope ``(L, 3)`` [m] made of a frame, numbered as the first one (None before any)."""
+        """The newest rope ``(L, 3)`` [m] made of a frame, in the model's numbering (None before any)."""
         return self._reference
 
-    def action_executed(self) -> None:
-        """An executed action arrived: the next frame shows the rope after it (a new group), however
-        little the action moved the rope (less than ``settle_tolerance_m``, say)."""
+    def action_executed(self, action: np.ndarray) -> None:
+        """An executed action ``[segment, dx, dy]`` ([m]) arrived: the next frame shows the rope after
+        it (a new group), however little the action moved the rope (less than
+        ``settle_tolerance_m``, say), and may lie as much farther from the last one before it
+        counts as a new rope (:data:`NEW_ROPE_DISTANCE_M`)."""
         self._acted = True
+        self._moved_m += float(np.hypot(action[1], action[2]))
 
     @property
     def unsettled(self) -> str | None:

@@ -39,23 +39,42 @@ def test_exact_chains_pass_bit_for_bit(ropes):
 
 
 @pytest.mark.parametrize(
-    "sigma_mm, low, high, gain", [(1.0, 0.8, 1.2, 1.5), (2.0, 0.8, 1.2, 1.8), (5.0, 0.7, 1.1, 2.0)]
+    "sigma_mm, low, high, gain", [(1.0, 0.8, 1.2, 1.8), (2.0, 0.8, 1.2, 2.1), (5.0, 0.7, 1.1, 2.35)]
 )
 def test_noise_is_estimated_and_smoothed_away(ropes, sigma_mm, low, high, gain):
     noisy = _noisy(ropes, sigma_mm)
     estimate_mm = 1e3 * float(noise_estimate_m(noisy).mean())
     assert low * sigma_mm <= estimate_mm <= high * sigma_mm
     raw, smoothed = _rmse_mm(noisy, ropes), _rmse_mm(smooth_ropes(noisy), ropes)
-    assert smoothed * gain <= raw  # measured 1.6x, 2.0x, 2.2x
+    assert smoothed * gain <= raw  # measured 2.0x, 2.3x, 2.5x (1.6x, 2.0x, 2.2x with a λ per mm² of noise)
 
 
-@pytest.mark.parametrize("sigma_mm, gain", [(1.0, 1.2), (2.0, 1.2), (5.0, 1.15)])
+def test_the_cross_validated_lambda_is_the_grids_least_score_and_grows_with_the_noise(ropes):
+    rope = ropes[-1:]
+    chosen = []
+    for sigma_mm in (0.5, 2.0, 5.0):
+        noisy = _noisy(rope, sigma_mm)
+        n = noisy.shape[-2]
+        penalty = torch.diff(torch.eye(n, dtype=torch.float64), n=2, dim=0)
+        penalty = penalty.T @ penalty
+        scores = []
+        for lam in denoise.GCV_LAMBDAS:  # the score from the hat matrix itself
+            hat = torch.linalg.inv(torch.eye(n, dtype=torch.float64) + lam * penalty)
+            residual = (noisy[0] - hat @ noisy[0]).square().sum() / (3 * n)
+            scores.append(float(residual / (1.0 - torch.trace(hat) / n) ** 2))
+        lam = float(denoise.gcv_lambdas(noisy)[0])
+        assert lam == float(denoise.GCV_LAMBDAS[int(np.argmin(scores))])
+        chosen.append(lam)
+    assert chosen[0] < chosen[1] < chosen[2]
+
+
+@pytest.mark.parametrize("sigma_mm, gain", [(1.0, 1.05), (2.0, 1.1), (5.0, 1.12)])
 def test_the_chain_fit_gives_exact_chains_nearer_the_rope_than_the_free_smoother(ropes, sigma_mm, gain):
     noisy = _noisy(ropes, sigma_mm)
     fitted = fit_chains(noisy, 0.01)
     links = torch.linalg.vector_norm(fitted.diff(dim=-2), dim=-1)
     torch.testing.assert_close(links, torch.full_like(links, 0.01), rtol=1e-9, atol=0.0)
-    assert _rmse_mm(fitted, ropes) * gain <= _rmse_mm(smooth_ropes(noisy), ropes)  # measured 1.4x, 1.3x, 1.25x
+    assert _rmse_mm(fitted, ropes) * gain <= _rmse_mm(smooth_ropes(noisy), ropes)  # measured 1.08x, 1.14x, 1.18x
     assert torch.equal(fit_chains(fitted, 0.01), fitted)  # an exact chain is left alone
 
 

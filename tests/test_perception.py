@@ -71,6 +71,18 @@ def test_repeated_points_are_dropped_and_bad_ropes_refused_in_one_line():
         resample_rope(long, L, LINK_M, length_tolerance=0.2)
 
 
+def test_a_sparse_noisy_tracker_rope_keeps_its_bends():
+    """24 points 30 mm apart along the S-curve with 2 mm of noise per axis, 20 draws: a smoothing
+    weight per mm² of noise set for points one link apart flattened the bends (4.4 mm from the
+    rope on average); the cross-validated one leaves 2.8 mm."""
+    errors = []
+    for seed in range(20):
+        tracker = curve(np.linspace(0.0, LINK_M * (L - 1), 24))
+        tracker += np.random.default_rng(seed).normal(0.0, 0.002, tracker.shape)
+        errors.append(1e3 * np.linalg.norm(resample_rope(tracker, L, LINK_M) - TRUTH, axis=1).mean())
+    assert np.mean(errors) < 3.3
+
+
 def test_a_numbering_flip_between_frames_is_detected_and_undone():
     rng = np.random.default_rng(1)
     tracker = curve(np.linspace(0.0, LINK_M * (L - 1), 35))
@@ -82,6 +94,28 @@ def test_a_numbering_flip_between_frames_is_detected_and_undone():
     assert 1e3 * np.linalg.norm(again - (TRUTH + [0.02, -0.01, 0.0]), axis=1).mean() < 8.0
     same, flipped = resample_like(moved, first, L, LINK_M)
     assert not flipped and np.allclose(same, resample_rope(moved, L, LINK_M))
+
+
+def test_a_rope_far_from_the_last_one_in_both_numberings_keeps_the_trackers_numbering():
+    """A reset (or another rope): the distances to the old rope say nothing about the numbering."""
+    from ropedreamer_core.perception import NEW_ROPE_DISTANCE_M, PerceptionFrontEnd
+
+    tracker = curve(np.linspace(0.0, LINK_M * (L - 1), 35))
+    front = PerceptionFrontEnd(L, LINK_M, settle_frames=1)
+    front.add_frame(tracker, "a")
+    reset = tracker[::-1] + np.array([0.0, 0.2, 0.0])  # numbered from the far end, 200 mm away
+    as_sent = resample_rope(reset, L, LINK_M)
+    turned = resample_rope(reset[::-1], L, LINK_M)
+    from_old = [np.linalg.norm(rope - front.reference, axis=1).mean() for rope in (as_sent, turned)]
+    assert NEW_ROPE_DISTANCE_M < from_old[1] < from_old[0]  # the turned numbering is nearer, yet both are far
+    state, _ = front.add_frame(reset, "b")
+    assert np.allclose(state, as_sent) and front.flips == 0
+    front.action_executed(np.array([0, 0.02, -0.01]))
+    moved = reset + np.array([0.02, -0.01, 0.0])  # the next settled rope, numbered from the other end
+    state, _ = front.add_frame(moved[::-1], "c")
+    assert front.flips == 1 and np.allclose(state, resample_rope(moved, L, LINK_M))
+    # without the new-rope rule the reset would have been turned round
+    assert resample_like(reset, resample_rope(tracker, L, LINK_M), L, LINK_M)[1]
 
 
 def test_a_trackers_stream_of_a_simulated_trajectory_pairs_every_step_and_none_wrongly(short_trajectory):

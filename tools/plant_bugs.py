@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SKIP = {".git", ".venv", "build", "install", "log", "runs", "demo_out", "demo_offline", ".pytest_cache", "__pycache__"}
+SKIP = {".git", ".venv", "build", "install", "log", "runs", "data", ".pytest_cache", "__pycache__"}
+SKIP |= {"demo_out", "demo_offline", "perception_eval_out"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,9 +158,37 @@ BUGS = (
     Bug(
         "perception: a numbering flip between frames is not undone",
         "ropedreamer_core/perception.py",
-        "return (reversed_rope, True) if flipped < kept else (rope, False)",
+        "return (reversed_rope, True) if flipped < min(kept, new_rope_distance_m) else (rope, False)",
         "return rope, False",
         ("tests/test_perception.py", "tests/test_forecast_scheduler.py"),
+    ),
+    Bug(
+        "perception: a rope far from the last one in both numberings is numbered as the nearer one",
+        "ropedreamer_core/perception.py",
+        "new_rope_m = NEW_ROPE_DISTANCE_M + self._moved_m",
+        'new_rope_m = float("inf")',
+        ("tests/test_perception.py",),
+    ),
+    Bug(
+        "perception: a long executed action makes the next frame a new rope (its flip not undone)",
+        "ropedreamer_core/perception.py",
+        "self._moved_m += float(np.hypot(action[1], action[2]))",
+        "pass",
+        ("tests/test_forecast_scheduler.py", "tests/test_perception.py"),
+    ),
+    Bug(
+        "denoise: the cross-validation picks the worst λ",
+        "ropedreamer_core/denoise.py",
+        "return lambdas[score.argmin(-1)]",
+        "return lambdas[score.argmax(-1)]",
+        ("tests/test_denoise.py",),
+    ),
+    Bug(
+        "denoise: sparse tracker points smoothed 16 times too much",
+        "ropedreamer_core/denoise.py",
+        "smoothed[noisy] = _whittaker(ropes, gcv_lambdas(ropes)).to(points.dtype)",
+        "smoothed[noisy] = _whittaker(ropes, 16 * gcv_lambdas(ropes)).to(points.dtype)",
+        ("tests/test_perception.py",),
     ),
     Bug(
         "perception: the state of a settled rope is re-averaged at every frame (a change per frame)",

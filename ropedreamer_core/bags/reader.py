@@ -202,7 +202,7 @@ def pair_transitions(bag: RopeBag, ropes: RopeInput | None = None) -> Transition
                 yield time_ns, state_events(time_ns, bag.states[k][2], bag.states[k][1])
                 continue
             if ropes is not None:
-                ropes.front_end.action_executed()
+                ropes.front_end.action_executed(bag.executed[k][1].action)
             yield time_ns, pairing.add_action(bag.executed[k][1])
         yield (arrivals[-1][0] if arrivals else 0), pairing.flush()
 

@@ -84,6 +84,8 @@ def run(args: argparse.Namespace) -> None:
 
 def _forecast_table(args: argparse.Namespace, states, actions) -> list[str]:
     """Forecast RMSE from perceived warm-up ropes at each noise level against the recorded ropes."""
+    import numpy as np
+
     from ropedreamer_core.evaluation.perception_pairing import perceived_forecast_rmse_mm
     from ropedreamer_core.models.checkpoint import load_checkpoint
     from ropedreamer_core.pretrained import default_checkpoint
@@ -92,13 +94,14 @@ def _forecast_table(args: argparse.Namespace, states, actions) -> list[str]:
     forecaster = load_checkpoint(path).forecaster("fast")
     steps = (1, 10, 50)
     lines = [
-        f"Forecasts of {path} ({forecaster.description}) from 5 warm-up ropes, 50 steps, starts {args.starts}:",
+        f"Forecasts of {path} ({forecaster.description}) from 5 warm-up ropes, 50 steps, starts {args.starts} "
+        "(rollouts whose warm-up paired into 5 states):",
         "",
         "| warm-up ropes | rollouts | " + " | ".join(f"RMSE t={t} [mm]" for t in steps) + " |",
         "|---|---|" + "---|" * len(steps),
     ]
     for sigma_mm in [0.0, *[s for s in args.sigmas_mm if s > 0]]:
-        errors = perceived_forecast_rmse_mm(
+        rollouts = perceived_forecast_rmse_mm(
             forecaster,
             states.astype(float),
             actions.astype(float),
@@ -107,9 +110,11 @@ def _forecast_table(args: argparse.Namespace, states, actions) -> list[str]:
             args.frames,
             tuple(args.starts),
             args.seed,
-        ).mean(axis=0)
+        )
+        paired = rollouts[~np.isnan(rollouts).any(axis=1)]  # NaN: the warm-up did not pair
+        errors = paired.mean(axis=0) if len(paired) else np.full(rollouts.shape[1], np.nan)
         what = "recorded (clean)" if sigma_mm == 0 else f"tracker, {sigma_mm:g} mm"
         lines.append(
-            f"| {what} | {len(states) * len(args.starts)} | " + " | ".join(f"{errors[t - 1]:.1f}" for t in steps) + " |"
+            f"| {what} | {len(paired)} of {len(rollouts)} | " + " | ".join(f"{errors[t - 1]:.1f}" for t in steps) + " |"
         )
     return lines

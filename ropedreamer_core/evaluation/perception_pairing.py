@@ -20,6 +20,7 @@ import dataclasses
 
 import numpy as np
 
+from ropedreamer_core.evaluation.metrics import rmse_mm
 from ropedreamer_core.messages.codec import ExecutedAction
 from ropedreamer_core.pairing import Dropped, Pairing, Step
 from ropedreamer_core.perception import SETTLE_FRAMES, PerceptionFrontEnd
@@ -31,6 +32,15 @@ def tracker_frame(rope: np.ndarray, n_points: int, sigma_m: float, rng: np.rando
     targets = np.linspace(0.0, arc[-1], n_points)
     points = np.stack([np.interp(targets, arc, rope[:, axis]) for axis in range(3)], axis=1)
     return points + rng.normal(0.0, sigma_m, points.shape)
+
+
+def tracker_frames(
+    rope: np.ndarray, n_points: int, sigma_m: float, frames: int, flip: bool, rng: np.random.Generator
+) -> list[np.ndarray]:
+    """``frames`` tracker frames ``(N, 3)`` [m] of one settled ``rope`` ``(L, 3)`` (:func:`tracker_frame`
+    each), numbered from its far end when ``flip``."""
+    made = [tracker_frame(rope, n_points, sigma_m, rng) for _ in range(frames)]
+    return [points[::-1] for points in made] if flip else made
 
 
 @dataclasses.dataclass
@@ -76,10 +86,9 @@ def replay_trajectory(
     for t, rope in enumerate(states):
         flip = t > 0 and rng.random() < flip_probability
         counts.flips_sent += frames * flip
-        for frame in range(frames):
-            points = tracker_frame(rope, n_points, sigma_m, rng)
+        for frame, points in enumerate(tracker_frames(rope, n_points, sigma_m, frames, flip, rng)):
             try:
-                made = front.add_frame(points[::-1] if flip else points, (t, frame))  # stamp: which state
+                made = front.add_frame(points, (t, frame))  # stamp: which state
             except ValueError:
                 counts.refused_frames += 1
                 continue
@@ -89,7 +98,7 @@ def replay_trajectory(
             if rng.random() < loss_probability:
                 counts.lost += 1
             else:
-                front.action_executed()
+                front.action_executed(actions[t])
                 events += pairing.add_action(ExecutedAction(actions[t]))
     events += pairing.flush()
     counts.flips_undone = front.flips
@@ -155,8 +164,10 @@ def perceived_forecast_rmse_mm(
     """RMSE [mm] per step ``(rollouts, horizon)`` of ``forecaster``'s open-loop forecasts when its
     ``warmup`` observed states come from a tracker (``frames`` noisy frames of ``n_points`` points
     per settled rope, through the predictor's :class:`~ropedreamer_core.perception.RopeInput` and
-    pairing, bare actions); ``sigma_m`` 0 feeds the recorded states as they are (the clean
-    reference). One rollout per trajectory of ``states (K, T+1, L, 3)`` and start in ``starts``."""
+    pairing, bare actions; a frame the front end refuses is skipped, as the predictor skips it);
+    ``sigma_m`` 0 feeds the recorded states as they are (the clean reference). One rollout per
+    trajectory of ``states (K, T+1, L, 3)`` and start in ``starts``; NaN for a rollout whose
+    warm-up does not pair into ``warmup`` states."""
     from ropedreamer_core.history import ObservationHistory
     from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
 
@@ -172,18 +183,22 @@ def perceived_forecast_rmse_mm(
                 for frame in range(frames):
                     rope = trajectory_states[t]
                     points = tracker_frame(rope, n_points, sigma_m, rng) if sigma_m > 0 else rope
-                    made, _ = ropes.state(points, (t, frame))
+                    try:
+                        made, _ = ropes.state(points, (t, frame))
+                    except ValueError:  # refused, as the predictor refuses it: the other frames may do
+                        continue
                     if made is not None:
                         history.add_state(*made)
                 if t < start + warmup - 1:
-                    ropes.front_end.action_executed()
+                    ropes.front_end.action_executed(trajectory_actions[t])
                     history.add_action(ExecutedAction(trajectory_actions[t]))
             window = history.window()
-            if len(window.states) != warmup:
-                raise ValueError(f"trajectory {k} from {start}: only {len(window.states)} states paired")
+            if len(window.states) != warmup:  # the predictor would forecast from fewer states
+                errors.append(np.full(horizon, np.nan))
+                continue
             belief = forecaster.observe(window.states[None], window.actions[None])
             plan = trajectory_actions[start + warmup - 1 : start + warmup - 1 + horizon]
             predicted = forecaster.forecast_poses(belief, plan[None])[0][0].numpy()
             truth = trajectory_states[start + warmup : start + warmup + horizon]
-            errors.append(1e3 * np.sqrt(((predicted - truth) ** 2).sum(-1).mean(-1)))
+            errors.append(rmse_mm(predicted, truth))
     return np.array(errors)

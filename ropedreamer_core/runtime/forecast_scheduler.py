@@ -211,7 +211,7 @@ class ForecastScheduler:
         The first row of a waiting plan queues its forecast from the state that row started from.
         """
         parse_action_plan(executed.action, self.n_points, self.max_step_m, dims)
-        self.ropes.front_end.action_executed()
+        self.ropes.front_end.action_executed(executed.action)
         decisions: list[Decision] = []
         if executed.plan is not None:
             if executed.step == 0:

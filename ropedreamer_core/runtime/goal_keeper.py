@@ -170,7 +170,7 @@ class GoalKeeper:
         if not self._held_published:
             self.held_segment = int(executed.action[0])
         if self.ropes is not None:
-            self.ropes.front_end.action_executed()
+            self.ropes.front_end.action_executed(executed.action)
         decisions: list[Decision] = [Note(text) for text in self.history.add_action(executed)]
         awaited = self.awaiting
         if awaited is None:
