@@ -9,7 +9,7 @@ ROS_INSTALL := ros2_ws/install/ropedreamer_ros
 ROS_STAMP := $(ROS_INSTALL)/share/ropedreamer_ros/package.xml
 ROS_ENV := ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST PYTHONPATH=$(CURDIR)/$(ROS_INSTALL)/lib/python3.11/site-packages
 
-.PHONY: demo demo-plan demo-offline test test-fast venv ros bench-sim bench-ros benchmark plant-bugs clean
+.PHONY: demo demo-plan demo-offline test test-fast venv ros bench-sim bench-ros perception-eval benchmark plant-bugs clean
 
 $(STAMP): requirements.txt pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -55,6 +55,12 @@ bench-sim: $(STAMP)
 
 bench-ros: $(ROS_STAMP)
 	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/bench
+
+# the installed predictor fed as a robot feeds it (36-point noisy tracker frames, bare actions), scored:
+# make perception-eval DATA=<dataset directory> (docs/ros.md, "A robot's client, measured over ROS")
+perception-eval: $(ROS_STAMP)
+	$(if $(DATA),,$(error give the dataset to replay: make perception-eval DATA=data/ds2000_test))
+	$(ROS_ENV) $(ROS_INSTALL)/lib/ropedreamer_ros/perception_eval --data $(DATA) --out perception_eval_out
 
 # RopeDreamer S, its deterministic ablation, GA-Net S and IN-BiLSTM S: one dataset, 15 min each (under 2 h on 2 cores)
 benchmark: $(STAMP)

@@ -1,4 +1,7 @@
-"""ament_python package: ``ros2 run ropedreamer_ros {sim,predictor,recorder,planner,bench,demo,demo_plan}``."""
+"""ament_python package: ``ros2 run ropedreamer_ros <executable>``.
+
+The nodes sim, predictor, recorder and planner, and the tools bench, demo, demo_plan and perception_eval.
+"""
 
 from glob import glob
 
@@ -31,6 +34,7 @@ setup(
             f"bench = {PACKAGE}.bench:main",
             f"demo = {PACKAGE}.demo:main",
             f"demo_plan = {PACKAGE}.demo_plan:main",
+            f"perception_eval = {PACKAGE}.perception_eval:main",
         ],
     },
 )
