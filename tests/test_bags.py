@@ -305,14 +305,14 @@ def test_a_bag_killed_between_flushes_opens_even_after_a_full_chunk(trajectory, 
     assert len(read_rope_bag(killed).states) == stored
 
 
-def test_bag2data_makes_a_trackers_ropes_the_models_through_the_perception_front_end(short_trajectory, tmp_path):
-    """36 noisy points (2 mm) per frame, 3 frames per settled rope, bare actions: the ropes of the
-    model's 70 points, every action paired once, close to the simulated ropes."""
+def write_tracker_recording(path, truth, extra=()) -> None:
+    """What the recorder writes from a robot's tracker and controller: each settled rope of
+    ``truth`` as 3 frames of 36 points with 2 mm of noise, stamped ``100 + k`` s plus 0, 30 and
+    60 ms, 30 ms apart, then its bare executed action; ``extra``: more ``(time_ns, topic, bytes)``."""
     from ropedreamer_core.evaluation.perception_pairing import tracker_frame
 
-    _, truth = short_trajectory
     rng = np.random.default_rng(5)
-    t, messages = 1000 * MS, []
+    t, messages = 1000 * MS, list(extra)
     for k, rope in enumerate(truth.states):
         if k:
             messages.append((t, "/rope/executed_action", encode_action_plan(truth.actions[k - 1][None])))
@@ -321,9 +321,16 @@ def test_bag2data_makes_a_trackers_ropes_the_models_through_the_perception_front
             points = tracker_frame(rope.astype(np.float64), 36, 0.002, rng)
             messages.append((t, "/rope/state", encode_pose_array(points, stamp=Stamp(100 + k, 30 * frame * MS))))
         t += 100 * MS
-    with BagWriter(tmp_path / "bag") as bag:
-        for time_ns, topic, data in messages:
+    with BagWriter(path) as bag:
+        for time_ns, topic, data in sorted(messages, key=lambda m: m[0]):
             bag.write(topic, data, time_ns)
+
+
+def test_bag2data_makes_a_trackers_ropes_the_models_through_the_perception_front_end(short_trajectory, tmp_path):
+    """36 noisy points (2 mm) per frame, 3 frames per settled rope, bare actions: the ropes of the
+    model's 70 points, every action paired once, close to the simulated ropes."""
+    _, truth = short_trajectory
+    write_tracker_recording(tmp_path / "bag", truth)
     manifest = bags_to_dataset([tmp_path / "bag"], tmp_path / "data", actions_per_trajectory=15, rope_points=70)
     assert manifest["replay"]["trajectories"] == 1 and manifest["replay"]["dropped_transitions"] == 0
     assert manifest["spec"]["perceived"] == {"rope_points": 70, "link_length_m": 0.01}
@@ -333,6 +340,27 @@ def test_bag2data_makes_a_trackers_ropes_the_models_through_the_perception_front
     assert error_mm.mean() < 3.5 and error_mm.max() < 5.0, error_mm  # measured 2.6 and 4.2 mm
     links = np.linalg.norm(np.diff(data.states[0], axis=1), axis=-1)
     assert np.allclose(links, 0.01, atol=1e-6)
+
+
+def test_score_bag_scores_forecasts_from_a_trackers_ropes_against_the_ropes_the_front_end_made(
+    short_trajectory, tmp_path, capsys
+):
+    """The predictor stamps a forecast with the newest frame of its start rope, a later frame
+    than the one the rope became a state with; ``--rope-points`` scores it all the same."""
+    from ropedreamer_core.perception import RopeInput
+
+    _, truth = short_trajectory
+    write_tracker_recording(tmp_path / "plain", truth)
+    perceived = pair_transitions(read_rope_bag(tmp_path / "plain"), RopeInput(70, 0.01)).runs[0][0]
+    forecast = perceived[6:16] + [0.002, 0.0, 0.0]  # 2 mm off the front end's ropes 6-15
+    newest = Stamp(105, 60 * MS)  # the third frame of rope 5: a refresh of its state
+    plan = (2050 * MS, "/rope/forecast", encode_forecast(forecast, stamp=newest))
+    write_tracker_recording(tmp_path / "bag", truth, extra=[plan])
+    assert main(["score-bag", str(tmp_path / "bag"), "--rope-points", "70", "--out", str(tmp_path / "score")]) == 0
+    assert "1 of 1 forecasts scored" in capsys.readouterr().out
+    result = json.loads((tmp_path / "score" / "score.json").read_text())
+    assert np.allclose(result["rmse_mm_mean"], 2.0, atol=1e-6) and len(result["rmse_mm_mean"]) == 10
+    assert result["dropped_transitions"] == 0
 
 
 def test_score_bag_measures_how_often_the_truth_falls_inside_a_recorded_spread(trajectory, tmp_path, capsys):

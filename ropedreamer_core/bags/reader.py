@@ -26,7 +26,7 @@ from ropedreamer_core.messages.codec import (
     decode_pose_array,
     decode_spread,
 )
-from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M, Dropped, Pairing, Start, Step
+from ropedreamer_core.pairing import HELD_POINT_TOLERANCE_M, Dropped, Pairing, Refresh, Start, Step
 from ropedreamer_core.perception import PERCEPTION_HELD_POINT_TOLERANCE_M, RopeInput
 
 STATE, EXECUTED, FORECAST, FORECAST_PLAN, FORECAST_SPREAD = (
@@ -154,6 +154,9 @@ class Transitions:
     dropped: int
     resets: int
     report: list[str]
+    refreshed: dict[Stamp, Stamp] = dataclasses.field(default_factory=dict)
+    """Later stamps of a run's state (a tracker's further frames of one settled rope, which the
+    predictor stamps its forecasts with) -> the stamp the state has in ``runs``."""
 
 
 def pair_transitions(bag: RopeBag, ropes: RopeInput | None = None) -> Transitions:
@@ -178,6 +181,7 @@ def pair_transitions(bag: RopeBag, ropes: RopeInput | None = None) -> Transition
     stamps: list[Stamp] = []
     actions: list[np.ndarray] = []
     report: list[str] = []
+    refreshed: dict[Stamp, Stamp] = {}
     dropped = resets = 0
 
     def close_run() -> None:
@@ -221,5 +225,7 @@ def pair_transitions(bag: RopeBag, ropes: RopeInput | None = None) -> Transition
             elif isinstance(event, Dropped):
                 dropped += 1
                 report.append(f"{time_ns} ns: {event.reason}; dropped")
+            elif isinstance(event, Refresh) and stamps and event.stamp != stamps[-1]:
+                refreshed[event.stamp] = stamps[-1]
     close_run()
-    return Transitions(runs, dropped, resets, report)
+    return Transitions(runs, dropped, resets, report, refreshed)

@@ -82,7 +82,9 @@ def bags_to_dataset(
 
 
 def forecast_truth(pairs: Transitions, stamp) -> tuple[np.ndarray, np.ndarray] | None:
-    """States and actions that followed the state stamped ``stamp``: ``(H', L, 3)``, ``(H', 3)``."""
+    """States and actions that followed the state stamped ``stamp`` (or refreshed with that stamp):
+    ``(H', L, 3)``, ``(H', 3)``."""
+    stamp = pairs.refreshed.get(stamp, stamp)
     for run_states, run_actions, stamps in pairs.runs:
         for i, s in enumerate(stamps):
             if s == stamp:
@@ -103,8 +105,14 @@ def _mean_per_step(values: np.ndarray) -> np.ndarray:
     return np.where(counts > 0, np.nansum(values, 0) / np.maximum(counts, 1), np.nan)
 
 
-def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
+def score_bag(
+    path: str | os.PathLike, out_dir: str | os.PathLike, rope_points: int = 0, link_length_m: float = 0.01
+) -> dict:
     """Score the recorded ``/rope/forecast`` messages of the bag; writes ``score.json`` and figures.
+
+    ``rope_points`` L > 0: the recorded ropes are a perception system's, made the model's ropes
+    of L points ``link_length_m`` apart by the perception front end, as the predictor made them
+    online (:func:`bags_to_dataset`); the forecasts are scored against those.
 
     A forecast is scored over the steps its own plan ran from its start state: the bag's plan
     record (``/rope/forecast/plan``) says which plan it answered, the executed actions after its
@@ -120,7 +128,7 @@ def score_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict:
     bag: RopeBag = read_rope_bag(path)
     if FORECAST not in bag.topics:
         raise ValueError(f"{path} has no {FORECAST} topic to score")
-    pairs = pair_transitions(bag)
+    pairs = pair_transitions(bag, RopeInput(rope_points, link_length_m) if rope_points else None)
     horizon = max((len(f.positions) for _, f in bag.forecasts), default=0)
     errors = np.full((len(bag.forecasts), horizon), np.nan)
     matches = np.full((len(bag.forecasts), horizon), np.nan)

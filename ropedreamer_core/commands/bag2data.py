@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ropedreamer_core.commands.common import CliError, positive_int
+from ropedreamer_core.commands.common import add_perceived_rope_arguments, perceived_rope, positive_int
 
 
 def add_parser(sub) -> None:
@@ -20,32 +20,21 @@ def add_parser(sub) -> None:
         help="cut runs into trajectories of this many actions (default 20)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the train/val/test split")
-    p.add_argument(
-        "--rope-points",
-        type=positive_int,
-        default=0,
-        metavar="L",
-        help="the bags hold a perception system's ropes (N noisy points, several frames per settled rope): "
-        "make them ropes of L points (70 for the shipped model) through the predictor's perception front end",
-    )
-    p.add_argument(
-        "--link-length-mm", type=float, default=10.0, help="link length of those L-point ropes [mm] (default 10)"
-    )
+    add_perceived_rope_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> None:
     from ropedreamer_core.bags.replay import bags_to_dataset
 
-    if not args.link_length_mm > 0:
-        raise CliError(f"--link-length-mm must be positive, got {args.link_length_mm}")
+    rope_points, link_length_m = perceived_rope(args)
     manifest = bags_to_dataset(
         args.bags,
         args.out,
         actions_per_trajectory=args.actions_per_trajectory,
         seed=args.seed,
-        rope_points=args.rope_points,
-        link_length_m=1e-3 * args.link_length_mm,
+        rope_points=rope_points,
+        link_length_m=link_length_m,
     )
     replay = manifest["replay"]
     for note in replay["notes"]:

@@ -27,3 +27,26 @@ def positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be positive, got {value}")
     return value
+
+
+def add_perceived_rope_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--rope-points L`` and ``--link-length-mm``: bags of a perception system's ropes, made the
+    model's ropes through the predictor's perception front end (bag2data, score-bag)."""
+    parser.add_argument(
+        "--rope-points",
+        type=positive_int,
+        default=0,
+        metavar="L",
+        help="the bags hold a perception system's ropes (N noisy points, several frames per settled rope): "
+        "make them ropes of L points (70 for the shipped model) through the predictor's perception front end",
+    )
+    parser.add_argument(
+        "--link-length-mm", type=float, default=10.0, help="link length of those L-point ropes [mm] (default 10)"
+    )
+
+
+def perceived_rope(args: argparse.Namespace) -> tuple[int, float]:
+    """``(rope points L (0: the bag's ropes as they are), link length [m])`` of those arguments."""
+    if not args.link_length_mm > 0:
+        raise CliError(f"--link-length-mm must be positive, got {args.link_length_mm}")
+    return args.rope_points, 1e-3 * args.link_length_mm

@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import argparse
 
+from ropedreamer_core.commands.common import add_perceived_rope_arguments, perceived_rope
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("score-bag", help="score recorded /rope/forecast messages against the states that followed")
     p.add_argument("bag", help="bag directory (or .mcap file)")
     p.add_argument("--out", required=True, help="directory for score.json and figures")
+    add_perceived_rope_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> None:
     from ropedreamer_core.bags.replay import score_bag
 
-    result = score_bag(args.bag, args.out)
+    rope_points, link_length_m = perceived_rope(args)
+    result = score_bag(args.bag, args.out, rope_points, link_length_m)
     for note in result["notes"]:
         print(f"note: {note}")
     steps = [s for s in (1, 10, 30, 50) if s <= len(result["rmse_mm_mean"])]
