@@ -392,6 +392,8 @@ def test_the_newest_plan_preempts_and_score_bag_scores_each_forecast_over_its_ow
         lambda: probe.node.count_publishers("/rope/executed_action") >= 2, what="the sim's executed actions"
     )
     wait_until_recorded(bag, "/rope/state")  # the recorder hears the sim before the plan
+    for topic in ("/rope/forecast", "/rope/forecast/plan"):  # the recorder's and the probe's, in the graph
+        probe.wait_for_subscribers(topic, 2 if topic == "/rope/forecast" else 1)
     time.sleep(1.0)  # the recorder and the probe must have matched every publisher
     heading = 2.4 * np.arange(300)
     long_plan = np.column_stack([np.full(300, 3.0), 0.02 * np.cos(heading), 0.02 * np.sin(heading)])
