@@ -170,7 +170,8 @@ which a frame in both numberings counts as a new rope for the numbering (:func:`
 the tracker's numbering is kept. One action moves the rope's points by at most about its
 displacement on average (at most 51 mm for the data's 50 mm moves, 12 held-out trajectories),
 while the first rope of another trajectory lies at least 167 mm from the last rope of the one
-before (both numberings, the same 12 trajectories)."""
+before (both numberings, the same 12 trajectories). Measured on the paper's 690 mm rope: for a
+much shorter rope both numberings of another rope lie closer, and the rule seldom applies."""
 SETTLE_TOLERANCE_M = 0.020
 """Largest :func:`settle_distance_m` [m] between two frames of one settled rope. With 2 mm of noise
 per axis two frames of one rope are about 8 mm apart by that measure; an action moves the held
@@ -201,8 +202,8 @@ class PerceptionFrontEnd:
 
     Feed every frame to :meth:`add_frame`, in arrival order. Each frame is resampled onto the
     model's rope (:func:`resample_like`, numbered as the frame before it; a frame farther than
-    :data:`NEW_ROPE_DISTANCE_M` from that one in both numberings, a rope reset or another rope,
-    keeps the tracker's numbering). Consecutive
+    :data:`NEW_ROPE_DISTANCE_M`, plus the gripper moves reported since, from that one in both
+    numberings, a rope reset or another rope, keeps the tracker's numbering). Consecutive
     frames within ``settle_tolerance_m`` (:func:`settle_distance_m`) of the first frame of their group
     show one settled rope (an executed action in between, :meth:`action_executed`, begins a new
     group whatever the distance); once ``settle_frames`` of them arrived, their mean (chained to exact
@@ -237,7 +238,7 @@ class PerceptionFrontEnd:
         self.frames = 0
         self._unsettled_run = 0  # frames in a row that made no state
         self.flips = 0
-        """Frames numbered from the other end than the first one (and turned round)."""
+        """Frames numbered from the other end than the frame before them (and turned round)."""
 
     def add_frame(self, points: np.ndarray, stamp: object) -> tuple[np.ndarray, object] | None:
         """A frame ``(N, 3)`` [m] stamped ``stamp``: the state ``(L, 3)`` [m] and stamp it makes, or None."""
@@ -374,7 +375,9 @@ class RopeInput:
         return history.add_state(*made), None
 
     def goal(self, points: np.ndarray) -> np.ndarray:
-        """A goal rope ``(N, 3)`` [m] as the model's rope ``(L, 3)`` [m] (one frame: no settling)."""
+        """A goal rope ``(N, 3)`` [m] as the model's rope ``(L, 3)`` [m] (one frame: no settling),
+        numbered as the nearer of its two numberings to the newest rope: a goal may lie far from
+        the rope, but the robot is to reach it, so the nearer numbering is the likelier."""
         points = np.asarray(points, dtype=np.float64)
         if self.mode == "exact":
             return self._exact(points, self.link_tolerance)

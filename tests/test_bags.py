@@ -337,7 +337,7 @@ def test_bag2data_makes_a_trackers_ropes_the_models_through_the_perception_front
     data = load_dataset(tmp_path / "data")
     assert data.states.shape == (1, 16, 70, 3) and np.array_equal(data.actions[0], truth.actions)
     error_mm = 1e3 * np.sqrt(((data.states[0] - truth.states) ** 2).sum(-1).mean(-1))
-    assert error_mm.mean() < 3.5 and error_mm.max() < 5.0, error_mm  # measured 2.6 and 4.2 mm
+    assert error_mm.mean() < 2.4 and error_mm.max() < 4.0, error_mm  # measured 2.0 and 3.0 mm (2.6 and 4.2 before GCV)
     links = np.linalg.norm(np.diff(data.states[0], axis=1), axis=-1)
     assert np.allclose(links, 0.01, atol=1e-6)
 

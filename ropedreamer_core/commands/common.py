@@ -37,7 +37,7 @@ def add_perceived_rope_arguments(parser: argparse.ArgumentParser) -> None:
         type=positive_int,
         default=0,
         metavar="L",
-        help="the bags hold a perception system's ropes (N noisy points, several frames per settled rope): "
+        help="the bag(s) hold a perception system's ropes (N noisy points, several frames per settled rope): "
         "make them ropes of L points (70 for the shipped model) through the predictor's perception front end",
     )
     parser.add_argument(

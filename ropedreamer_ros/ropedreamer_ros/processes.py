@@ -15,6 +15,5 @@ def start_installed_node(executable: str, params: dict, log: Path) -> subprocess
     """
     path = Path(sys.argv[0]).resolve().parent / executable
     args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
-    return subprocess.Popen(
-        args, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1")
-    )
+    with open(log, "w") as out:  # the child keeps its own copy of the file
+        return subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
