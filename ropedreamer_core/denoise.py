@@ -30,6 +30,7 @@ larger one blurs the rope's real bends, a smaller one leaves noise.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -58,6 +59,14 @@ def _second_difference_penalty(n: int, dtype: torch.dtype, device: torch.device)
     """``D²ᵀ D²`` ``(n, n)`` for the second difference ``D²`` of ``n`` points."""
     second = torch.diff(torch.eye(n, dtype=dtype, device=device), n=2, dim=0)
     return second.T @ second
+
+
+@functools.lru_cache(maxsize=16)
+def _penalty_eigen(n: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eigenvalues ``(n,)`` (clamped at 0) and eigenvectors ``(n, n)`` of ``D²ᵀ D²``, float64: the
+    same for every rope of ``n`` points, so worked out once (the front end smooths every frame)."""
+    eigenvalues, vectors = torch.linalg.eigh(_second_difference_penalty(n, torch.float64, device))
+    return eigenvalues.clamp(min=0.0), vectors
 
 
 def _whittaker(points: torch.Tensor, lam: torch.Tensor) -> torch.Tensor:
@@ -89,10 +98,10 @@ def gcv_lambdas(points: torch.Tensor) -> torch.Tensor:
     leaves noise and when it flattens real bends. With ``D²ᵀD² = V diag(s) Vᵀ``, ``H_λ`` has the
     eigenvalues ``1 / (1 + λ s_i)``, so every λ costs one product."""
     n = points.shape[-2]
-    eigenvalues, vectors = torch.linalg.eigh(_second_difference_penalty(n, torch.float64, points.device))
+    eigenvalues, vectors = _penalty_eigen(n, points.device)
     energy = torch.einsum("ij,bik->bjk", vectors, points.double()).square().sum(-1)  # (B, N) per eigenvector
     lambdas = GCV_LAMBDAS.to(points.device)
-    kept = 1.0 / (1.0 + lambdas[:, None] * eigenvalues.clamp(min=0.0)[None])  # (K, N): H_λ's eigenvalues
+    kept = 1.0 / (1.0 + lambdas[:, None] * eigenvalues[None])  # (K, N): H_λ's eigenvalues
     residual = torch.einsum("kn,bn->bk", (1.0 - kept).square(), energy) / (3 * n)
     score = residual / (1.0 - kept.sum(-1) / n).square()[None]
     return lambdas[score.argmin(-1)]

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -22,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from ropedreamer_core import interfaces
-from ropedreamer_ros.processes import start_installed_node
+from ropedreamer_ros.processes import start_installed_node, stop_nodes
 from ropedreamer_ros.readiness import wait_until_ready
 
 WARMUP, HORIZON = 5, 50
@@ -58,20 +57,6 @@ def wait_ready(probe, name: str, node: tuple[subprocess.Popen, Path], timeout_s:
         wait_until_ready(probe, name, timeout_s, process=node[0])
     except RuntimeError as error:
         raise DemoError(f"{error} (see {node[1]})") from None
-
-
-def stop_nodes(nodes: dict[str, tuple[subprocess.Popen, Path]]) -> dict[str, int | str]:
-    """SIGINT every node and wait for it (kill after 30 s); the exit statuses by name."""
-    statuses = {}
-    for name, (process, _) in nodes.items():
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-        try:
-            statuses[name] = process.wait(30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            statuses[name] = "killed"
-    return statuses
 
 
 def check_stopped(statuses: dict[str, int | str]) -> None:

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ropedreamer_core import interfaces
-from ropedreamer_ros.demo import DemoError, check_stopped, demo_main, spin_until, start_node, stop_nodes, wait_ready
+from ropedreamer_ros.demo import DemoError, check_stopped, demo_main, spin_until, start_node, wait_ready
+from ropedreamer_ros.processes import stop_nodes
 
 
 def make_goal(k: int, seed: int, n_segments: int) -> tuple[int, np.ndarray, np.ndarray]:

@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import time
 from pathlib import Path
@@ -42,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ropedreamer_core import interfaces
-from ropedreamer_ros.processes import start_installed_node
+from ropedreamer_ros.processes import start_installed_node, stop_nodes
 from ropedreamer_ros.readiness import wait_until_ready
 
 GOAL_FACTOR, GOAL_MARGIN_MM, GOAL_STEPS = 1.25, 2.0, (10, 50)
@@ -121,12 +120,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         over_ros, counts = _replay(args, states, actions, rows, predictor, out / "predictor.log")
     finally:
-        predictor.send_signal(signal.SIGINT)
-        try:
-            predictor.wait(30)
-        except subprocess.TimeoutExpired:
-            predictor.kill()
-            predictor.wait()
+        stop_nodes({"predictor": (predictor, out / "predictor.log")})
     clean = _clean_forecasts(forecaster, states, actions, rows, args)
     _report(args, checkpoint, forecaster.description, rows, over_ros, clean, counts, out)
 

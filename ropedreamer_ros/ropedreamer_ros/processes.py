@@ -1,8 +1,9 @@
-"""Starting the installed nodes as their own processes (for the bench and demo executables)."""
+"""Starting and stopping the installed nodes as their own processes (bench, demo, perception_eval)."""
 
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -17,3 +18,17 @@ def start_installed_node(executable: str, params: dict, log: Path) -> subprocess
     args = [str(path), "--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
     with open(log, "w") as out:  # the child keeps its own copy of the file
         return subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def stop_nodes(nodes: dict[str, tuple[subprocess.Popen, Path]]) -> dict[str, int | str]:
+    """SIGINT every node and wait for it (kill after 30 s); the exit statuses by name."""
+    statuses = {}
+    for name, (process, _) in nodes.items():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        try:
+            statuses[name] = process.wait(30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            statuses[name] = "killed"
+    return statuses
